@@ -1,0 +1,36 @@
+"""The goal-conditioned Q-network: one hidden ReLU layer, one output per discrete action."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class QNetwork(nn.Module):
+    """Maps a goal-conditioned state to one Q-value per action.
+
+    ==========================  =====================  ========================
+    call                        input shape (float32)  output shape (float32)
+    ==========================  =====================  ========================
+    ``q_net(state_and_goal)``   ``(B, input_dim)``     ``(B, num_actions)``
+    ==========================  =====================  ========================
+
+    For goal-conditioned RL the input is ``concat(state, goal)``, so ``input_dim`` is twice the
+    state size (12 for 6 bits, 4 for the Sawyer arm's xy position and xy goal).
+    """
+
+    def __init__(self, input_dim: int, num_actions: int, hidden_dim: int = 256) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(
+            nn.Linear(input_dim, hidden_dim),
+            nn.ReLU(),
+            nn.Linear(hidden_dim, num_actions),
+        )
+
+    def forward(self, state_and_goal: torch.Tensor) -> torch.Tensor:
+        return self.layers(state_and_goal)
+
+
+def copy_to_target(q_net: nn.Module, target_net: nn.Module) -> None:
+    """Hard target update: overwrite every weight of ``target_net`` with those of ``q_net``."""
+    target_net.load_state_dict(q_net.state_dict())

@@ -1,0 +1,29 @@
+"""The Q-network's shapes and the hard target update."""
+
+import torch
+
+from q_network import QNetwork, copy_to_target
+
+
+def test_maps_a_batch_of_states_and_goals_to_one_value_per_action():
+    net = QNetwork(input_dim=12, num_actions=6)
+    assert net(torch.zeros(5, 12)).shape == (5, 6)
+
+
+def test_has_one_hidden_relu_layer_of_the_requested_width():
+    net = QNetwork(input_dim=4, num_actions=4, hidden_dim=32)
+    linear = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linear] == [(4, 32), (32, 4)]
+    assert any(isinstance(m, torch.nn.ReLU) for m in net.modules())
+
+
+def test_copy_to_target_makes_the_networks_equal_and_independent():
+    torch.manual_seed(0)
+    q_net, target_net = QNetwork(4, 3), QNetwork(4, 3)
+    x = torch.randn(8, 4)
+    assert not torch.equal(q_net(x), target_net(x))
+    copy_to_target(q_net, target_net)
+    assert torch.equal(q_net(x), target_net(x))
+    with torch.no_grad():
+        next(q_net.parameters()).add_(1.0)
+    assert not torch.equal(q_net(x), target_net(x))
