@@ -1,0 +1,93 @@
+"""End-to-end training: HER learns, runs are reproducible, the logs hold the handout's tags."""
+
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from bit_flip_env import BitFlipEnv
+from q_network import QNetwork
+from trainer import train
+
+HANDOUT_TAGS = {"eval_metrics/total_reward", "eval_metrics/success_rate", "train_metrics/td_loss"}
+
+
+def read_scalars(run_dir):
+    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    events.Reload()
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in
+            events.Tags()["scalars"]}
+
+
+def train_bits(tmp_path, name, num_bits, num_epochs, her_type, seed=42, **kwargs):
+    return train(BitFlipEnv(num_bits), tmp_path / name, num_epochs=num_epochs, her_type=her_type,
+                 steps_per_episode=num_bits, seed=seed, progress=False, **kwargs)
+
+
+def test_six_bits_with_final_reaches_full_success_within_100_epochs(tmp_path):
+    result = train_bits(tmp_path, "run", 6, 100, "final")
+    success = [s.success_rate for s in result.history]
+    assert max(success) == 1.0
+    assert np.mean(success[-10:]) >= 0.9
+
+
+def test_no_hindsight_on_15_bits_stays_at_zero_success(tmp_path):
+    result = train_bits(tmp_path, "run", 15, 50, "no_hindsight")
+    assert [s.success_rate for s in result.history] == [0.0] * 50
+    assert all(s.total_reward == -16 * 15 for s in result.history)
+
+
+@pytest.mark.parametrize("her_type", ["final", "future", "random"])
+def test_same_seed_gives_identical_scalars(tmp_path, her_type):
+    first = train_bits(tmp_path, "a", 5, 8, her_type)
+    second = train_bits(tmp_path, "b", 5, 8, her_type)
+    key = [(s.success_rate, s.total_reward, s.td_loss) for s in first.history]
+    assert key == [(s.success_rate, s.total_reward, s.td_loss) for s in second.history]
+    first_logged, second_logged = read_scalars(tmp_path / "a"), read_scalars(tmp_path / "b")
+    for tag in HANDOUT_TAGS:
+        assert first_logged[tag] == second_logged[tag]
+
+
+def test_different_seeds_give_different_runs(tmp_path):
+    first = train_bits(tmp_path, "a", 5, 5, "future", seed=1)
+    second = train_bits(tmp_path, "b", 5, 5, "future", seed=2)
+    assert [s.td_loss for s in first.history] != [s.td_loss for s in second.history]
+
+
+def test_logs_the_handout_tags_once_per_epoch(tmp_path):
+    train_bits(tmp_path, "run", 4, 6, "final")
+    scalars = read_scalars(tmp_path / "run")
+    assert HANDOUT_TAGS <= set(scalars)
+    assert {"timing/epoch_seconds", "timing/env_steps"} <= set(scalars)
+    for tag in HANDOUT_TAGS:
+        assert [step for step, _ in scalars[tag]] == list(range(6))
+
+
+def test_logged_values_are_the_epoch_statistics(tmp_path):
+    result = train_bits(tmp_path, "run", 4, 5, "final")
+    scalars = read_scalars(tmp_path / "run")
+    for stats in result.history:
+        assert scalars["eval_metrics/success_rate"][stats.epoch][1] == pytest.approx(
+            stats.success_rate)
+        assert scalars["eval_metrics/total_reward"][stats.epoch][1] == pytest.approx(
+            stats.total_reward)
+        assert 0.0 <= stats.success_rate <= 1.0
+        assert -16 * 4 <= stats.total_reward <= -16
+
+
+def test_log_interval_thins_the_scalars_but_keeps_the_last_epoch(tmp_path):
+    train_bits(tmp_path, "run", 4, 7, "final", log_interval=3)
+    steps = [step for step, _ in read_scalars(tmp_path / "run")["eval_metrics/success_rate"]]
+    assert steps == [0, 3, 6]
+
+
+def test_saves_the_trained_network_with_its_flags(tmp_path):
+    result = train_bits(tmp_path, "run", 4, 3, "future")
+    checkpoint = torch.load(result.checkpoint_path, weights_only=False)
+    assert checkpoint["epochs_completed"] == 3
+    assert checkpoint["flags"]["her_type"] == "future"
+    net = QNetwork(8, 4, checkpoint["flags"]["hidden_dim"])
+    net.load_state_dict(checkpoint["q_network"])
+    x = torch.rand(3, 8)
+    assert torch.equal(net(x), result.q_net(x))
+    assert (tmp_path / "run" / "config.json").exists()
