@@ -1,0 +1,155 @@
+"""``main.py``: the handout's commands, clear errors for bad input, run folders, Ctrl-C."""
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import main
+
+REPO = Path(__file__).resolve().parent.parent
+
+HANDOUT_COMMANDS = [
+    "--env bit_flip --num_bits 6 --num_epochs 250 --her_type no_hindsight",
+    "--env=bit_flip --num_bits=6 --num_epochs=250 --her_type final",
+    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type no_hindsight",
+    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type final",
+    "--env=bit_flip --num_bits=25 --num_epochs=1000 --her_type no_hindsight",
+    "--env=bit_flip --num_bits=25 --num_epochs=1000 --her_type final",
+    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type random",
+    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type future",
+    "--env=sawyer_reach --num_epochs=1000 --her_type no_hindsight",
+    "--env=sawyer_reach --num_epochs=1000 --her_type final",
+]
+
+
+def run_main(*args, timeout=120):
+    return subprocess.run([sys.executable, "main.py", *args], cwd=REPO, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("command", HANDOUT_COMMANDS)
+def test_handout_commands_parse(command):
+    args = main.build_parser().parse_args(command.split())
+    assert args.env in command and args.her_type in command
+    assert f"{args.num_epochs}" in command
+
+
+def test_defaults_are_the_2021_hyperparameters():
+    args = main.build_parser().parse_args([])
+    assert (args.num_relabeled, args.num_episodes, args.opt_steps, args.batch_size) == (
+        4, 16, 40, 128)
+    assert (args.buffer_size, args.gamma, args.lr, args.hidden_dim) == (1_000_000, 0.98, 1e-3, 256)
+    assert args.random_seed == 42 and args.log_dir == "logs"
+
+
+def test_seed_is_an_alias_of_random_seed():
+    assert main.build_parser().parse_args(["--seed", "7"]).random_seed == 7
+    assert main.build_parser().parse_args(["--random_seed=8"]).random_seed == 8
+
+
+@pytest.mark.parametrize(
+    ("flags", "complaint"),
+    [
+        (["--num_bits", "0"], "--num_bits"),
+        (["--num_bits", "six"], "--num_bits"),
+        (["--num_epochs", "0"], "--num_epochs"),
+        (["--env", "cartpole"], "--env"),
+        (["--her_type", "last"], "--her_type"),
+        (["--batch_size", "0"], "--batch_size"),
+        (["--gamma", "0"], "--gamma"),
+        (["--gamma", "1.5"], "--gamma"),
+        (["--no_such_flag", "1"], "unrecognized"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_on_stderr(flags, complaint):
+    result = run_main(*flags)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and complaint in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_unwritable_log_dir_exits_2_with_one_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    result = run_main("--num_epochs", "1", "--log_dir", str(blocker / "logs"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--log_dir" in lines[0], result.stderr
+
+
+def test_default_run_name_has_env_bits_her_type_and_seed_and_no_colon():
+    args = main.build_parser().parse_args("--num_bits 15 --her_type future --seed 3".split())
+    name = main.default_run_name(args)
+    assert name == "bit_flip_15bits_future_seed3"
+    assert not set(name) & set('<>:"/\\|?*')
+
+
+def test_existing_run_folder_is_never_reused(tmp_path):
+    first = main.make_run_dir(str(tmp_path), "run")
+    (first / "keep.txt").write_text("old run")
+    second = main.make_run_dir(str(tmp_path), "run")
+    assert second != first and second.name == "run_2"
+    assert (first / "keep.txt").read_text() == "old run"
+
+
+def test_short_run_trains_and_writes_its_folder(tmp_path):
+    result = run_main("--env", "bit_flip", "--num_bits", "4", "--num_epochs", "3",
+                      "--her_type", "final", "--log_dir", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    run_dir = tmp_path / "bit_flip_4bits_final_seed42"
+    assert (run_dir / "q_network.pt").exists() and (run_dir / "config.json").exists()
+    assert list(run_dir.glob("events.out.tfevents.*"))
+
+
+def test_bit_flip_runs_without_mujoco(tmp_path):
+    # Importing mujoco fails in this interpreter, as on a machine without it.
+    code = (
+        "import sys, runpy; sys.modules['mujoco'] = None; "
+        "sys.argv = ['main.py', '--num_bits', '3', '--num_epochs', '2', "
+        f"'--log_dir', {str(tmp_path)!r}]; "
+        "runpy.run_path('main.py', run_name='__main__')"
+    )
+    result = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process is POSIX-only")
+def test_ctrl_c_keeps_the_logs_and_saves_the_model(tmp_path):
+    process = subprocess.Popen(
+        [sys.executable, "main.py", "--num_bits", "6", "--num_epochs", "1000000",
+         "--her_type", "final", "--log_dir", str(tmp_path)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    run_dir = tmp_path / "bit_flip_6bits_final_seed42"
+    deadline = time.monotonic() + 60
+    while not (run_dir / "config.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2.0)  # let a few epochs run
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    checkpoint = torch.load(run_dir / "q_network.pt", weights_only=False)
+    assert checkpoint["epochs_completed"] >= 1
+    events = EventAccumulator(str(run_dir))
+    events.Reload()
+    logged = events.Scalars("eval_metrics/success_rate")
+    assert len(logged) == checkpoint["epochs_completed"]
+
+
+def test_help_describes_every_flag():
+    result = run_main("--help")
+    assert result.returncode == 0
+    for flag in ("--env", "--num_bits", "--num_epochs", "--her_type", "--random_seed", "--log_dir",
+                 "--num_relabeled", "--num_episodes", "--opt_steps", "--batch_size",
+                 "--buffer_size", "--gamma", "--lr", "--hidden_dim", "--device",
+                 "--log_interval"):
+        assert flag in result.stdout
