@@ -123,9 +123,12 @@ class BitFlipEnv(gym.Env):
             0.0 where all bits match and -1.0 elsewhere: a float for one pair of vectors, a
             float32 array of shape ``(...)`` for a batch.
         """
-        matches = np.all(np.asarray(achieved_goal) == np.asarray(desired_goal), axis=-1)
-        reward = np.where(matches, 0.0, -1.0).astype(np.float32)
-        return float(reward) if reward.ndim == 0 else reward
+        achieved_goal = np.asarray(achieved_goal)
+        desired_goal = np.asarray(desired_goal)
+        if achieved_goal.ndim == 1 and desired_goal.ndim == 1:  # the common case, kept fast
+            return 0.0 if np.array_equal(achieved_goal, desired_goal) else -1.0
+        matches = np.all(achieved_goal == desired_goal, axis=-1)
+        return np.where(matches, 0.0, -1.0).astype(np.float32)
 
     def _observation(self) -> dict[str, np.ndarray]:
         return {

@@ -21,14 +21,11 @@ class QNetwork(nn.Module):
 
     def __init__(self, input_dim: int, num_actions: int, hidden_dim: int = 256) -> None:
         super().__init__()
-        self.layers = nn.Sequential(
-            nn.Linear(input_dim, hidden_dim),
-            nn.ReLU(),
-            nn.Linear(hidden_dim, num_actions),
-        )
+        self.hidden = nn.Linear(input_dim, hidden_dim)
+        self.output = nn.Linear(hidden_dim, num_actions)
 
     def forward(self, state_and_goal: torch.Tensor) -> torch.Tensor:
-        return self.layers(state_and_goal)
+        return self.output(torch.relu(self.hidden(state_and_goal)))
 
 
 def copy_to_target(q_net: nn.Module, target_net: nn.Module) -> None:

@@ -28,7 +28,7 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from q_network import QNetwork, copy_to_target
-from replay_buffer import Batch, ReplayBuffer
+from replay_buffer import ReplayBuffer
 from run_episode import Transition, run_episode
 
 # reward_function(achieved_goal, desired_goal) -> reward: the environment's own reward, used to
@@ -124,25 +124,54 @@ def update_replay_buffer(
             # END SOLUTION
 
 
-def dqn_loss(
-    q_net: nn.Module, target_net: nn.Module, batch: Batch, gamma: float, device: torch.device
+def td_targets(
+    target_net: nn.Module, rewards: torch.Tensor, next_observations: torch.Tensor, gamma: float
 ) -> torch.Tensor:
-    """Mean squared TD error of ``q_net`` on one minibatch.
+    """DQN targets ``r + gamma * max_a' Q_target(s', a')``, clipped to ``[-1 / (1 - gamma), 0]``.
 
-    The TD target is ``r + gamma * max_a' Q_target(s', a')``, clipped to ``[-1 / (1 - gamma), 0]``:
-    with rewards in ``[-1, 0]`` no return can fall outside that range, and the clip keeps early,
+    With rewards in ``[-1, 0]`` no return can fall outside that range, and the clip keeps early,
     wildly wrong target values from feeding on themselves. The buffer stores no done flag, so the
     target bootstraps after every transition (as in the 2021 assignment).
     """
-    observations, actions, rewards, next_observations = (
-        torch.from_numpy(array).to(device) for array in batch
-    )
     with torch.no_grad():
         next_q = target_net(next_observations).max(dim=1).values
         lowest_return = -1.0 / (1.0 - gamma) if gamma < 1.0 else -float("inf")
-        td_target = (rewards + gamma * next_q).clamp(lowest_return, 0.0)
-    q_taken = q_net(observations).gather(1, actions.unsqueeze(1)).squeeze(1)
-    return nn.functional.mse_loss(q_taken, td_target)
+        return (rewards + gamma * next_q).clamp(lowest_return, 0.0)
+
+
+def optimize_q_network(
+    q_net: nn.Module,
+    target_net: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    replay_buffer: ReplayBuffer,
+    opt_steps: int,
+    batch_size: int,
+    gamma: float,
+    device: torch.device,
+) -> float:
+    """Take ``opt_steps`` gradient steps on the mean squared TD error; return the mean loss.
+
+    The target network does not change during these steps, so the minibatches of all of them are
+    sampled together and their TD targets computed in one forward pass: the same updates as
+    sampling one minibatch per step, with far less per-call overhead.
+    """
+    if opt_steps == 0:
+        return float("nan")
+    batch = replay_buffer.sample(opt_steps * batch_size)
+    observations, actions, rewards, next_observations = (
+        torch.from_numpy(array).to(device) for array in batch
+    )
+    targets = td_targets(target_net, rewards, next_observations, gamma)
+    losses = []
+    for step in range(opt_steps):
+        rows = slice(step * batch_size, (step + 1) * batch_size)
+        q_taken = q_net(observations[rows]).gather(1, actions[rows].unsqueeze(1)).squeeze(1)
+        loss = nn.functional.mse_loss(q_taken, targets[rows])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.detach())
+    return torch.stack(losses).mean().item()
 
 
 def seed_everything(seed: int) -> None:
@@ -281,20 +310,15 @@ def train(
                 total_reward += episodic_return
                 env_steps += len(episode_experience)
 
-            losses = []
-            for _ in range(opt_steps):
-                loss = dqn_loss(q_net, target_net, replay_buffer.sample(batch_size), gamma, device)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                losses.append(loss.detach())
+            td_loss = optimize_q_network(q_net, target_net, optimizer, replay_buffer,
+                                         opt_steps, batch_size, gamma, device)
             copy_to_target(q_net, target_net)
 
             stats = EpochStats(
                 epoch=epoch,
                 success_rate=successes / num_episodes,
                 total_reward=total_reward,
-                td_loss=torch.stack(losses).mean().item() if losses else float("nan"),
+                td_loss=td_loss,
                 seconds=time.perf_counter() - start,
                 env_steps=env_steps,
             )

@@ -14,7 +14,9 @@ def test_has_one_hidden_relu_layer_of_the_requested_width():
     net = QNetwork(input_dim=4, num_actions=4, hidden_dim=32)
     linear = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
     assert [(m.in_features, m.out_features) for m in linear] == [(4, 32), (32, 4)]
-    assert any(isinstance(m, torch.nn.ReLU) for m in net.modules())
+    x = torch.randn(16, 4)
+    hidden = net.hidden(x)
+    assert torch.allclose(net(x), net.output(hidden.clamp(min=0.0)))
 
 
 def test_copy_to_target_makes_the_networks_equal_and_independent():

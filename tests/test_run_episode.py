@@ -58,7 +58,7 @@ def preferring(action, num_actions=4, input_dim=4):
     with torch.no_grad():
         for parameter in net.parameters():
             parameter.zero_()
-        net.layers[-1].bias[action] = 1.0
+        net.output.bias[action] = 1.0
     return net
 
 
