@@ -146,25 +146,29 @@ def make_run_dir(log_dir: str, run_name: str) -> Path:
     return candidate
 
 
-def make_env(args: argparse.Namespace) -> tuple[gym.Env, int]:
-    """The environment and its episode length; MuJoCo is imported only for sawyer_reach."""
+def make_env(args: argparse.Namespace) -> tuple[gym.Env, int, str]:
+    """The environment, its episode length and the replay buffer's storage dtype.
+
+    MuJoCo is imported only for sawyer_reach. Bit vectors are stored as bytes: exact, and a
+    quarter of the memory of float32.
+    """
     if args.env == "bit_flip":
         from bit_flip_env import BitFlipEnv
 
-        return BitFlipEnv(num_bits=args.num_bits), args.num_bits
+        return BitFlipEnv(num_bits=args.num_bits), args.num_bits, "uint8"
     try:
         from sawyer_action_discretize import make_sawyer_reach_discrete
     except ImportError as error:
         fail(f"--env sawyer_reach needs MuJoCo ({error}); install it with "
              "pip install -r requirements.txt")
     env = make_sawyer_reach_discrete()
-    return env, env.max_episode_steps
+    return env, env.max_episode_steps, "float32"
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_device(args.device)
-    env, steps_per_episode = make_env(args)
+    env, steps_per_episode, buffer_dtype = make_env(args)
     run_dir = make_run_dir(args.log_dir, args.run_name or default_run_name(args))
     print(f"run folder: {run_dir}", flush=True)
 
@@ -184,10 +188,11 @@ def main(argv: list[str] | None = None) -> int:
         gamma=args.gamma,
         lr=args.lr,
         hidden_dim=args.hidden_dim,
+        buffer_dtype=buffer_dtype,
         device=args.device,
         seed=args.random_seed,
         log_interval=args.log_interval,
-        flags=vars(args) | {"steps_per_episode": steps_per_episode},
+        flags=vars(args) | {"steps_per_episode": steps_per_episode, "buffer_dtype": buffer_dtype},
     )
     last = result.history[-50:]
     if last:

@@ -3,7 +3,9 @@
 When the buffer is full, each new transition overwrites the oldest one (first in, first out).
 Adding and sampling cost the same however full the buffer is. The arrays are allocated with
 ``np.zeros``, whose pages the operating system only backs with memory once they are written, so
-memory use grows with the number of transitions stored, not with ``capacity``.
+memory use grows with the number of transitions stored, not with ``capacity``. Observations
+made of 0s and 1s (bit vectors) can be stored as ``np.uint8``: exact, and a quarter of the memory
+of float32.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing
 
 
 class Batch(NamedTuple):
@@ -29,22 +32,30 @@ class ReplayBuffer:
     already knows which goal it was trying to reach.
     """
 
-    def __init__(self, capacity: int, obs_dim: int, seed: int | None = None) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        seed: int | None = None,
+        storage_dtype: np.typing.DTypeLike = np.float32,
+    ) -> None:
         """Create an empty buffer.
 
         Args:
             capacity: the most transitions kept; older ones are overwritten first.
             obs_dim: length of one (goal-conditioned) observation vector.
             seed: seed of the generator that ``sample`` draws indices from.
+            storage_dtype: dtype the observations are kept in; ``sample`` always returns
+                float32. Use ``np.uint8`` only for observations of whole numbers in [0, 255].
         """
         if capacity < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity}")
         self.capacity = capacity
         self.obs_dim = obs_dim
-        self.observations = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.observations = np.zeros((capacity, obs_dim), dtype=storage_dtype)
         self.actions = np.zeros(capacity, dtype=np.int64)
         self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.next_observations = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.next_observations = np.zeros((capacity, obs_dim), dtype=storage_dtype)
         self.next_index = 0  # where the next transition is written
         self.size = 0
         self.rng = np.random.default_rng(seed)
@@ -91,8 +102,8 @@ class ReplayBuffer:
             raise ValueError("cannot sample from an empty replay buffer")
         indices = self.rng.integers(0, self.size, size=batch_size)
         return Batch(
-            self.observations[indices],
+            self.observations[indices].astype(np.float32, copy=False),
             self.actions[indices],
             self.rewards[indices],
-            self.next_observations[indices],
+            self.next_observations[indices].astype(np.float32, copy=False),
         )

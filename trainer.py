@@ -22,6 +22,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import numpy.typing
 import torch
 from torch import nn
 from torch.utils.tensorboard import SummaryWriter
@@ -216,6 +217,7 @@ def train(
     gamma: float = 0.98,
     lr: float = 1e-3,
     hidden_dim: int = 256,
+    buffer_dtype: np.typing.DTypeLike = np.float32,
     device: str = "cpu",
     seed: int = 42,
     log_interval: int = 1,
@@ -239,6 +241,8 @@ def train(
         gamma: discount factor, in (0, 1].
         lr: Adam learning rate.
         hidden_dim: width of the Q-network's hidden layer.
+        buffer_dtype: dtype the replay buffer stores observations in; ``np.uint8`` is exact for
+            bit vectors and takes a quarter of the memory of float32.
         device: torch device of the networks, e.g. ``"cpu"`` or ``"cuda"``.
         seed: seeds the env, the relabeling, the buffer sampling and the network initialisation.
         log_interval: write TensorBoard scalars every this many epochs.
@@ -263,9 +267,12 @@ def train(
         }
     device = torch.device(device)
     if device.type == "cpu":
-        # A network this small trains about 4x faster on one thread than on several: the work
-        # per layer is too little to pay for the threads' synchronisation.
+        # A network this small trains as fast on one thread as on several: the work per layer is
+        # too little to pay for the threads' synchronisation, which can also slow it down.
         torch.set_num_threads(1)
+        # Adam's moment estimates of dead ReLU units decay into denormal floats, which the CPU
+        # handles very slowly; flushing them to zero changes values below 1e-38 only.
+        torch.set_flush_denormal(True)
 
     seed_everything(seed)
     env.reset(seed=seed)
@@ -277,7 +284,7 @@ def train(
     target_net = QNetwork(2 * state_dim, num_actions, hidden_dim).to(device)
     copy_to_target(q_net, target_net)
     optimizer = torch.optim.Adam(q_net.parameters(), lr=lr, fused=True)
-    replay_buffer = ReplayBuffer(buffer_size, 2 * state_dim, seed=seed)
+    replay_buffer = ReplayBuffer(buffer_size, 2 * state_dim, seed=seed, storage_dtype=buffer_dtype)
 
     def reward_function(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> float:
         return env.compute_reward(achieved_goal, desired_goal, None)

@@ -93,3 +93,14 @@ def test_wrong_observation_shape_raises():
         buffer.add(np.zeros(2, np.float32), 0, 0.0, np.zeros(4, np.float32))
     with pytest.raises(ValueError, match=r"shape \(4,\)"):
         buffer.add(np.zeros(4, np.float32), 0, 0.0, 0.0)
+
+
+def test_uint8_storage_keeps_bits_exactly_and_samples_float32():
+    buffer = ReplayBuffer(10, 4, seed=0, storage_dtype=np.uint8)
+    bits = np.array([0.0, 1.0, 1.0, 0.0], np.float32)
+    buffer.add(bits, 2, -1.0, 1.0 - bits)
+    batch = buffer.sample(3)
+    assert buffer.observations.dtype == np.uint8
+    assert batch.observations.dtype == np.float32 and batch.next_observations.dtype == np.float32
+    np.testing.assert_array_equal(batch.observations, np.tile(bits, (3, 1)))
+    np.testing.assert_array_equal(batch.next_observations, np.tile(1.0 - bits, (3, 1)))

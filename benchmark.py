@@ -1,0 +1,122 @@
+"""Time the handout's runs and report what they reach: a benchmark that prints numbers.
+
+    python benchmark.py                  # the bit-flip runs of the handout
+    python benchmark.py --suite sawyer   # Sawyer env speed and the two Sawyer runs
+    python benchmark.py --suite all
+
+Each run is a separate ``main.py`` process, so its wall time and peak memory are its own. For
+each run it prints: wall seconds, mean epoch seconds over the first and the last 20 epochs (the
+epoch time must not grow as the replay buffer fills), peak resident memory, and the success
+rate and total reward averaged over the last 50 epochs. Run it on an otherwise idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent
+
+BIT_FLIP_RUNS = [
+    (6, 250, "no_hindsight"), (6, 250, "final"),
+    (15, 500, "no_hindsight"), (15, 500, "final"), (15, 500, "random"), (15, 500, "future"),
+    (25, 1000, "no_hindsight"), (25, 1000, "final"),
+]
+SAWYER_RUNS = [(1000, "no_hindsight"), (1000, "final")]
+
+
+def read_scalars(run_dir: Path) -> dict[str, list[float]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    events.Reload()
+    return {tag: [e.value for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
+
+
+def run_main(flags: list[str], log_dir: Path, seed: int) -> dict[str, float]:
+    """Run ``main.py`` with ``flags``; return its wall time, peak RSS and logged results."""
+    command = [sys.executable, "main.py", *flags, "--seed", str(seed), "--log_dir", str(log_dir),
+               "--run_name", "run"]
+    start = time.perf_counter()
+    process = subprocess.Popen(command, cwd=REPO, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+    _, status, usage = os.wait4(process.pid, 0)
+    wall = time.perf_counter() - start
+    if status != 0:
+        raise RuntimeError(f"{' '.join(command)} failed: {process.stderr.read()}")
+    scalars = read_scalars(log_dir / "run")
+    epoch_seconds = scalars["timing/epoch_seconds"]
+    last_success = scalars["eval_metrics/success_rate"][-50:]
+    last_reward = scalars["eval_metrics/total_reward"][-50:]
+    success = scalars["eval_metrics/success_rate"]
+    return {
+        "wall_s": wall,
+        "first_epochs_s": sum(epoch_seconds[:20]) / len(epoch_seconds[:20]),
+        "last_epochs_s": sum(epoch_seconds[-20:]) / len(epoch_seconds[-20:]),
+        # ru_maxrss is in kilobytes on Linux and in bytes on macOS.
+        "peak_rss_mb": usage.ru_maxrss / (1024 if sys.platform != "darwin" else 1024**2),
+        "success": sum(last_success) / len(last_success),
+        "total_reward": sum(last_reward) / len(last_reward),
+        "first_epoch_090": next((i for i, s in enumerate(success) if s >= 0.9), -1),
+    }
+
+
+def print_header() -> None:
+    print("| run | wall s | epoch s (first 20 / last 20) | peak RSS MB | success (last 50) "
+          "| total reward (last 50) | first epoch with success >= 0.9 |")
+    print("|---|---|---|---|---|---|---|")
+
+
+def print_row(name: str, result: dict[str, float]) -> None:
+    first = result["first_epoch_090"]
+    print(f"| {name} | {result['wall_s']:.1f} | {result['first_epochs_s'] * 1000:.1f} ms / "
+          f"{result['last_epochs_s'] * 1000:.1f} ms | {result['peak_rss_mb']:.0f} | "
+          f"{result['success']:.3f} | {result['total_reward']:.1f} | "
+          f"{first if first >= 0 else 'never'} |", flush=True)
+
+
+def bit_flip_suite(seed: int) -> None:
+    print_header()
+    for num_bits, num_epochs, her_type in BIT_FLIP_RUNS:
+        with tempfile.TemporaryDirectory() as log_dir:
+            flags = ["--env", "bit_flip", "--num_bits", str(num_bits),
+                     "--num_epochs", str(num_epochs), "--her_type", her_type]
+            print_row(f"bit_flip {num_bits} bits, {num_epochs} epochs, {her_type}",
+                      run_main(flags, Path(log_dir), seed))
+
+
+def sawyer_suite(seed: int) -> None:
+    from sawyer_action_discretize import measure_steps_per_second
+
+    rate = measure_steps_per_second(num_steps=20_000, seed=seed)
+    print(f"Sawyer reach (discrete wrapper), random actions: {rate:,.0f} env steps/s\n")
+    print_header()
+    for num_epochs, her_type in SAWYER_RUNS:
+        with tempfile.TemporaryDirectory() as log_dir:
+            flags = ["--env", "sawyer_reach", "--num_epochs", str(num_epochs),
+                     "--her_type", her_type]
+            print_row(f"sawyer_reach, {num_epochs} epochs, {her_type}",
+                      run_main(flags, Path(log_dir), seed))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--suite", choices=("bit_flip", "sawyer", "all"), default="bit_flip")
+    parser.add_argument("--seed", type=int, default=42)
+    args = parser.parse_args()
+    print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, seed {args.seed}\n")
+    if args.suite in ("bit_flip", "all"):
+        bit_flip_suite(args.seed)
+        print()
+    if args.suite in ("sawyer", "all"):
+        sawyer_suite(args.seed)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
