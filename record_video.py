@@ -1,0 +1,109 @@
+"""Write a GIF of a trained Sawyer reach policy acting greedily.
+
+    python record_video.py logs/sawyer_reach_final_seed42
+    python record_video.py logs/sawyer_reach_final_seed42 --episodes 5 --out reach.gif
+
+Reads ``q_network.pt`` from the run folder that ``main.py`` wrote, runs a few greedy episodes
+with the goal marker visible, and writes the GIF (by default into the run folder). Rendering
+uses MuJoCo's offscreen renderer: headless through EGL on Linux, the native OpenGL elsewhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def fail(message: str) -> None:
+    print(f"record_video.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def record_episodes(env, q_net, num_episodes: int, seed: int) -> tuple[list[np.ndarray], int]:
+    """Greedy episodes as a list of RGB frames, and how many of them reached their goal."""
+    import torch
+
+    frames, successes = [], 0
+    for episode in range(num_episodes):
+        observation, _ = env.reset(seed=seed + episode)
+        frames.append(env.render())
+        succeeded = False
+        for _ in range(env.max_episode_steps):
+            state_and_goal = np.concatenate(
+                [observation["observation"], observation["desired_goal"]]
+            )
+            with torch.no_grad():
+                action = int(q_net(torch.from_numpy(state_and_goal)[None]).argmax())
+            observation, _, terminated, truncated, info = env.step(action)
+            frames.append(env.render())
+            succeeded = succeeded or info["successful_this_state"]
+            if terminated or truncated:
+                break
+        successes += int(succeeded)
+    return frames, successes
+
+
+def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    images[0].save(path, save_all=True, append_images=images[1:],
+                   duration=round(1000 / fps), loop=0, optimize=True)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description="GIF of a trained Sawyer reach policy.")
+    parser.add_argument("run_dir", type=Path, help="run folder holding q_network.pt")
+    parser.add_argument("--episodes", type=int, default=3, help="greedy episodes to record")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode's goal")
+    parser.add_argument("--size", type=int, default=320, help="frame width and height, pixels")
+    parser.add_argument("--camera", choices=("perspective", "top"), default="perspective")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="GIF path (default: RUN_DIR/sawyer_reach.gif)")
+    args = parser.parse_args()
+    if args.episodes < 1:
+        fail(f"--episodes must be >= 1, got {args.episodes}")
+
+    checkpoint_path = args.run_dir / "q_network.pt"
+    if not checkpoint_path.is_file():
+        fail(f"no q_network.pt in {args.run_dir} (is it a folder main.py wrote?)")
+
+    # sawyer_action_discretize chooses MuJoCo's OpenGL backend, so it is imported before mujoco.
+    from sawyer_action_discretize import make_sawyer_reach_discrete  # isort: skip
+
+    import mujoco
+    import torch
+
+    from q_network import QNetwork
+
+    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+    flags = checkpoint["flags"]
+    if flags.get("env") != "sawyer_reach":
+        fail(f"{args.run_dir} is a {flags.get('env')!r} run; only sawyer_reach can be rendered")
+    try:
+        env = make_sawyer_reach_discrete(render_mode="rgb_array", width=args.size,
+                                         height=args.size, camera=args.camera)
+        env.reset(seed=args.seed)
+        env.render()
+    except (mujoco.FatalError, RuntimeError) as error:
+        fail(f"cannot render: no OpenGL backend for MuJoCo ({error})")
+
+    q_net = QNetwork(4, env.action_space.n, flags["hidden_dim"])
+    try:
+        q_net.load_state_dict(checkpoint["q_network"])
+    except RuntimeError:
+        fail(f"{checkpoint_path} does not hold this version's QNetwork weights; train it again")
+    frames, successes = record_episodes(env, q_net, args.episodes, args.seed)
+    env.close()
+
+    out = args.out or args.run_dir / "sawyer_reach.gif"
+    save_gif(frames, out, fps=env.metadata["render_fps"])
+    print(f"{successes} of {args.episodes} episodes reached the goal; wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
