@@ -2,6 +2,7 @@
 
     python benchmark.py                  # the bit-flip runs of the handout
     python benchmark.py --suite sawyer   # Sawyer env speed and the two Sawyer runs
+    python benchmark.py --suite profile  # where the time of one epoch goes
     python benchmark.py --suite all
 
 Each run is a separate ``main.py`` process, so its wall time and peak memory are its own. For
@@ -13,6 +14,8 @@ rate and total reward averaged over the last 50 epochs. Run it on an otherwise i
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -104,9 +107,113 @@ def sawyer_suite(seed: int) -> None:
                       run_main(flags, Path(log_dir), seed))
 
 
+class _Stopwatch:
+    """Accumulates the wall time spent in the functions it wraps, per category."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    def wrap(self, category: str, function):
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self.seconds[category] = (
+                    self.seconds.get(category, 0.0) + time.perf_counter() - start
+                )
+
+        return timed
+
+
+def profile_training(env, steps_per_episode: int, num_epochs: int, seed: int,
+                     buffer_dtype: str) -> dict[str, float]:
+    """Milliseconds per epoch in each part of ``trainer.train``, HER future.
+
+    The parts are timed by wrapping the functions ``train`` calls (the env's step, the
+    Q-network's forward, ``update_replay_buffer``, the buffer's ``sample``,
+    ``optimize_q_network``), so this profiles the real training loop, not a copy of it.
+    """
+    import torch
+
+    import trainer
+    from q_network import QNetwork
+    from replay_buffer import ReplayBuffer
+
+    stopwatch = _Stopwatch()
+
+    class TimedQNetwork(QNetwork):
+        def forward(self, state_and_goal: torch.Tensor) -> torch.Tensor:
+            if state_and_goal.shape[0] != 1:  # minibatches: part of the gradient steps
+                return super().forward(state_and_goal)
+            return stopwatch.wrap("acting forward", super().forward)(state_and_goal)
+
+    class TimedReplayBuffer(ReplayBuffer):
+        def sample(self, batch_size: int):
+            return stopwatch.wrap("sampling", super().sample)(batch_size)
+
+    env.step = stopwatch.wrap("env step", env.step)
+    originals = {name: getattr(trainer, name) for name in
+                 ("QNetwork", "ReplayBuffer", "run_episode", "update_replay_buffer",
+                  "optimize_q_network")}
+    trainer.QNetwork, trainer.ReplayBuffer = TimedQNetwork, TimedReplayBuffer
+    trainer.run_episode = stopwatch.wrap("run_episode", originals["run_episode"])
+    trainer.update_replay_buffer = stopwatch.wrap("relabel + buffer writes",
+                                                  originals["update_replay_buffer"])
+    trainer.optimize_q_network = stopwatch.wrap("optimize", originals["optimize_q_network"])
+    try:
+        with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
+            result = trainer.train(env, run_dir, num_epochs=num_epochs, her_type="future",
+                                   steps_per_episode=steps_per_episode, seed=seed,
+                                   buffer_dtype=buffer_dtype, progress=False)
+        # The epochs' own time: leaves out the set-up before the first epoch.
+        total = sum(stats.seconds for stats in result.history)
+    finally:
+        for name, original in originals.items():
+            setattr(trainer, name, original)
+
+    seconds = stopwatch.seconds
+    parts = {
+        "env step": seconds["env step"],
+        "acting forward": seconds["acting forward"],
+        "rest of run_episode": seconds["run_episode"] - seconds["env step"]
+        - seconds["acting forward"],
+        "relabel + buffer writes": seconds["relabel + buffer writes"],
+        "sampling": seconds["sampling"],
+        "gradient steps": seconds["optimize"] - seconds["sampling"],
+    }
+    parts["other"] = total - sum(parts.values())
+    return {name: 1000 * value / num_epochs for name, value in parts.items()}
+
+
+def profile_suite(seed: int, num_epochs: int = 200) -> None:
+    from bit_flip_env import BitFlipEnv
+
+    setups = [(f"bit_flip {n} bits", lambda n=n: (BitFlipEnv(n), n, "uint8")) for n in (15, 25, 50)]
+    try:
+        from sawyer_action_discretize import make_sawyer_reach_discrete
+
+        setups.append(("sawyer_reach", lambda: (make_sawyer_reach_discrete(), 50, "float32")))
+    except ImportError:
+        print("(MuJoCo not installed: Sawyer skipped)")
+    print(f"Milliseconds per epoch, HER future, mean over the first {num_epochs} epochs:\n")
+    rows = []
+    for name, make in setups:
+        env, steps_per_episode, buffer_dtype = make()
+        rows.append((name, profile_training(env, steps_per_episode, num_epochs, seed,
+                                            buffer_dtype)))
+    parts = list(rows[0][1])
+    print("| run | " + " | ".join(parts) + " | total |")
+    print("|---" * (len(parts) + 2) + "|")
+    for name, result in rows:
+        cells = " | ".join(f"{result[part]:.1f}" for part in parts)
+        print(f"| {name} | {cells} | {sum(result.values()):.1f} |", flush=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--suite", choices=("bit_flip", "sawyer", "all"), default="bit_flip")
+    parser.add_argument("--suite", choices=("bit_flip", "sawyer", "profile", "all"),
+                        default="bit_flip")
     parser.add_argument("--seed", type=int, default=42)
     args = parser.parse_args()
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, seed {args.seed}\n")
@@ -115,6 +222,9 @@ def main() -> int:
         print()
     if args.suite in ("sawyer", "all"):
         sawyer_suite(args.seed)
+        print()
+    if args.suite in ("profile", "all"):
+        profile_suite(args.seed)
     return 0
 
 
