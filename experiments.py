@@ -1,0 +1,415 @@
+"""Run the handout's experiments by problem name, several at a time, resuming after interruptions.
+
+    python experiments.py 3b                # problem 3b: 15 bits, no HER and HER final
+    python experiments.py 3a 3d --seeds 3   # seeds 42, 43 and 44 of every run of 3a and 3d
+    python experiments.py all --dry_run     # print the main.py commands, run nothing
+
+Every run is one ``main.py`` process writing its own folder under ``--log_root``, with a fixed
+``--run_name`` such as ``bit_flip_15bits_final_seed42``, so running the same command again finds
+the same folders. A folder whose ``q_network.pt`` records all of the run's epochs is finished and
+is skipped; any other folder of that name (an interrupted run) is deleted and the run starts
+over. A run that fails is reported with the end of its error output and the other runs go on.
+At the end a table gives, for each run, the success rate and total reward averaged over its last
+50 epochs (mean ± std over seeds) and its wall time. Make the figures with ``plot_results.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from main import HER_TYPES, OneLineErrorParser, default_run_name, integer_at_least
+
+REPO = Path(__file__).resolve().parent
+DEFAULT_LOG_ROOT = "logs/experiments"
+FIRST_SEED = 42  # the seed main.py uses by default; --seeds N adds 43, 44, ...
+LAST_EPOCHS = 50  # the summary averages this many final epochs, as the expected results do
+MARKER = "experiment.json"  # written into a run folder when its run finished: command, wall time
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One ``main.py`` run: what the handout's command sets, plus the seed."""
+
+    env: str  # "bit_flip" or "sawyer_reach"
+    num_bits: int | None  # bit flip only; None for sawyer_reach
+    num_epochs: int
+    her_type: str
+    seed: int = FIRST_SEED
+
+    @property
+    def name(self) -> str:
+        """The run folder's name: the one main.py would choose for these flags."""
+        return default_run_name(argparse.Namespace(
+            env=self.env, num_bits=self.num_bits, her_type=self.her_type, random_seed=self.seed))
+
+    @property
+    def setting(self) -> RunSpec:
+        """The same run without its seed: the runs the summary averages over."""
+        return RunSpec(self.env, self.num_bits, self.num_epochs, self.her_type, seed=-1)
+
+    def describe(self) -> str:
+        """A short name for tables, e.g. ``bit_flip 15 bits, 500 epochs, final``."""
+        size = f" {self.num_bits} bits," if self.env == "bit_flip" else ""
+        return f"{self.env}{size} {self.num_epochs} epochs, {self.her_type}"
+
+    def flags(self) -> list[str]:
+        """The handout's flags for this run, in the handout's order."""
+        flags = ["--env", self.env]
+        if self.env == "bit_flip":
+            flags += ["--num_bits", str(self.num_bits)]
+        return flags + ["--num_epochs", str(self.num_epochs), "--her_type", self.her_type]
+
+    def estimated_cost(self) -> int:
+        """Environment steps the run takes: a proxy for its run time, to start long runs first."""
+        steps_per_episode = self.num_bits if self.env == "bit_flip" else 50
+        return self.num_epochs * steps_per_episode
+
+
+def bit_flip(num_bits: int, num_epochs: int, *her_types: str) -> list[RunSpec]:
+    return [RunSpec("bit_flip", num_bits, num_epochs, her_type) for her_type in her_types]
+
+
+# The handout's problems, each the list of its main.py runs (seed 42).
+EXPERIMENTS: dict[str, list[RunSpec]] = {
+    "1": bit_flip(6, 250, "no_hindsight"),
+    "3a": bit_flip(6, 250, "no_hindsight", "final"),
+    "3b": bit_flip(15, 500, "no_hindsight", "final"),
+    "3c": bit_flip(25, 1000, "no_hindsight", "final"),
+    "3d": bit_flip(15, 500, "no_hindsight", "final", "random", "future"),
+    "4": [RunSpec("sawyer_reach", None, 1000, her_type) for her_type in ("no_hindsight", "final")],
+}
+assert all(run.her_type in HER_TYPES for runs in EXPERIMENTS.values() for run in runs)
+NAMES = (*EXPERIMENTS, "all")
+
+
+def select_runs(names: Sequence[str], num_seeds: int = 1) -> list[RunSpec]:
+    """The runs of the named problems, each distinct run once, in handout order, seeds together.
+
+    3b and 3d share two runs and problem 1 is 3a's first run: they are listed (and run) once.
+    """
+    if "all" in names:
+        names = list(EXPERIMENTS)
+    settings: list[RunSpec] = []
+    for name in names:
+        settings += [run for run in EXPERIMENTS[name] if run not in settings]
+    return [
+        RunSpec(run.env, run.num_bits, run.num_epochs, run.her_type, FIRST_SEED + offset)
+        for run in settings
+        for offset in range(num_seeds)
+    ]
+
+
+def problems_of(run: RunSpec) -> list[str]:
+    """The handout problems that include this run (whatever its seed)."""
+    return [name for name, runs in EXPERIMENTS.items() if run.setting in
+            [other.setting for other in runs]]
+
+
+def main_script() -> str:
+    """How to name main.py on the command line: relative when running from the repository."""
+    return "main.py" if Path.cwd().resolve() == REPO else str(REPO / "main.py")
+
+
+def main_command(run: RunSpec, log_root: str, python: str = "python") -> list[str]:
+    """The ``main.py`` command line of ``run``, writing to ``<log_root>/<run.name>``."""
+    return [python, main_script(), *run.flags(), "--random_seed", str(run.seed),
+            "--log_dir", log_root, "--run_name", run.name]
+
+
+# ---------------------------------------------------------------------------------------------
+# Which runs are finished: the checkpoint main.py saves last says how many epochs were trained.
+
+def read_checkpoint(run_dir: Path) -> dict[str, Any] | None:
+    """The flags, ``epochs_completed`` and per-epoch history saved in ``q_network.pt``, or None.
+
+    main.py saves the checkpoint after its last epoch and on Ctrl-C, so a missing or unreadable
+    file means the run never got that far (killed, or crashed).
+    """
+    path = run_dir / "q_network.pt"
+    if not path.is_file():
+        return None
+    import torch  # imported here: a dry run or a bad flag should not wait for torch
+
+    try:
+        # weights_only: the checkpoint holds only tensors, numbers, strings, lists and dicts.
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # a file cut short by a kill: the run is unfinished, whatever the error
+        return None
+
+
+def matches(run: RunSpec, flags: dict[str, Any]) -> bool:
+    """Whether a run folder's saved flags are those of ``run``."""
+    same = (flags.get("env"), flags.get("num_epochs"), flags.get("her_type"),
+            flags.get("random_seed")) == (run.env, run.num_epochs, run.her_type, run.seed)
+    return same and (run.env != "bit_flip" or flags.get("num_bits") == run.num_bits)
+
+
+def run_state(run: RunSpec, log_root: Path) -> str:
+    """``"missing"`` (no folder), ``"complete"``, ``"incomplete"`` or ``"conflict"``.
+
+    ``"conflict"``: the path holds a *finished* run with other flags (a main.py run by hand
+    with the same --run_name), or is not a folder; it is not ours to delete.
+    """
+    run_dir = log_root / run.name
+    if not run_dir.exists():
+        return "missing"
+    if not run_dir.is_dir():
+        return "conflict"
+    checkpoint = read_checkpoint(run_dir)
+    if checkpoint is None:
+        return "incomplete"
+    flags = checkpoint.get("flags", {})
+    finished = checkpoint.get("epochs_completed") == flags.get("num_epochs")
+    if matches(run, flags):
+        return "complete" if finished else "incomplete"
+    return "conflict" if finished else "incomplete"
+
+
+# ---------------------------------------------------------------------------------------------
+# Running: a pool of worker threads, each waiting on one main.py process at a time.
+
+@dataclass
+class RunResult:
+    run: RunSpec
+    status: str  # "done", "skipped" (finished earlier), "failed" or "interrupted"
+    wall_seconds: float | None = None  # None if unknown: a finished folder without a marker
+    message: str = ""  # why it failed: exit status and the end of its stderr
+    history: list[dict[str, float]] = field(default_factory=list)  # per-epoch stats, if finished
+
+
+class Runner:
+    """Runs ``main.py`` processes, at most ``workers`` at once; Ctrl-C stops all of them."""
+
+    def __init__(self, log_root: Path, workers: int, python: str = sys.executable) -> None:
+        self.log_root = log_root
+        self.workers = workers
+        self.python = python
+        self._lock = threading.Lock()
+        self._processes: set[subprocess.Popen] = set()
+        self._stopping = False
+
+    def run_one(self, run: RunSpec) -> RunResult:
+        command = main_command(run, str(self.log_root), self.python)
+        start = time.perf_counter()
+        with self._lock:  # no new process once stop() has begun
+            if self._stopping:
+                return RunResult(run, "interrupted")
+            try:
+                process = subprocess.Popen(command, stdout=subprocess.PIPE,
+                                           stderr=subprocess.PIPE, text=True)
+            except OSError as error:  # e.g. the interpreter is gone: this run fails, not all
+                return RunResult(run, "failed", message=f"cannot start main.py: {error}")
+            self._processes.add(process)
+        _, stderr = process.communicate()
+        wall = time.perf_counter() - start
+        with self._lock:
+            self._processes.discard(process)
+            if self._stopping:
+                return RunResult(run, "interrupted", wall)
+        if process.returncode != 0:
+            return RunResult(run, "failed", wall, f"exit status {process.returncode}\n"
+                             + tail(stderr))
+        if run_state(run, self.log_root) != "complete":
+            return RunResult(run, "failed", wall, "main.py exited 0 but left no complete "
+                             f"q_network.pt in {self.log_root / run.name}\n" + tail(stderr))
+        marker = {"command": command[1:], "wall_seconds": round(wall, 2)}
+        try:  # only a record of the wall time: the checkpoint says the run is finished
+            (self.log_root / run.name / MARKER).write_text(json.dumps(marker, indent=2) + "\n")
+        except OSError:
+            pass
+        return RunResult(run, "done", wall, history=load_history(self.log_root / run.name))
+
+    def stop(self) -> None:
+        """Stop every running process; their runs count as interrupted and rerun next time."""
+        with self._lock:
+            self._stopping = True
+            processes = list(self._processes)
+        for process in processes:
+            process.terminate()
+
+    def run_all(self, runs: Sequence[RunSpec]) -> list[RunResult]:
+        """Run ``runs``, longest first so the pool finishes sooner; print a line per run."""
+        results: list[RunResult] = []
+        ordered = sorted(runs, key=RunSpec.estimated_cost, reverse=True)
+        with ThreadPoolExecutor(max_workers=self.workers) as pool:
+            futures = [pool.submit(self.run_one, run) for run in ordered]
+            try:
+                for future in as_completed(futures):
+                    result = future.result()
+                    results.append(result)
+                    print(f"[{len(results)}/{len(runs)}] {progress_line(result)}", flush=True)
+            except KeyboardInterrupt:
+                # Leaving the with-block waits for the running processes, which stop() ends.
+                self.stop()
+                for future in futures:
+                    future.cancel()
+                raise
+        return results
+
+
+def tail(text: str, lines: int = 15) -> str:
+    """The last ``lines`` lines of a process's output, indented for the report."""
+    kept = text.strip().splitlines()[-lines:]
+    return "\n".join(f"    {line}" for line in kept) if kept else "    (no output on stderr)"
+
+
+def load_history(run_dir: Path) -> list[dict[str, float]]:
+    checkpoint = read_checkpoint(run_dir)
+    return list(checkpoint.get("history", [])) if checkpoint else []
+
+
+def load_wall_seconds(run_dir: Path) -> float | None:
+    try:
+        return float(json.loads((run_dir / MARKER).read_text())["wall_seconds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def progress_line(result: RunResult) -> str:
+    if result.status == "failed":
+        return f"FAILED {result.run.name} ({result.message.splitlines()[0]})"
+    if result.status == "interrupted":
+        return f"interrupted {result.run.name}"
+    stats = last_epochs(result.history)
+    scores = (f"success {stats['success']:.2f}, total reward {stats['reward']:.1f}"
+              if stats else "no history")
+    return f"done {result.run.name} in {result.wall_seconds:.1f} s: {scores} (last 50 epochs)"
+
+
+# ---------------------------------------------------------------------------------------------
+# The summary table.
+
+def last_epochs(history: Sequence[dict[str, float]]) -> dict[str, float] | None:
+    """Success rate and total reward averaged over the last 50 epochs, and the first epoch whose
+    success rate reached 0.9 (-1 if none did); None for an empty history."""
+    last = history[-LAST_EPOCHS:]
+    if not last:
+        return None
+    first = next((s["epoch"] for s in history if s["success_rate"] >= 0.9), -1)
+    return {"success": sum(s["success_rate"] for s in last) / len(last),
+            "reward": sum(s["total_reward"] for s in last) / len(last), "first_090": first}
+
+
+def mean_std(values: Sequence[float], digits: int) -> str:
+    """``mean ± std`` over seeds (population std); the mean alone for one seed."""
+    mean = sum(values) / len(values)
+    if len(values) == 1:
+        return f"{mean:.{digits}f}"
+    std = (sum((v - mean) ** 2 for v in values) / len(values)) ** 0.5
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def summary_table(results: Sequence[RunResult]) -> str:
+    """A Markdown table, one row per run setting (seeds together), in handout order."""
+    rows = ["| run | problems | seeds | success, last 50 epochs | total reward, last 50 epochs "
+            "| first epoch with success ≥ 0.9 | wall s per seed |", "|---|---|---|---|---|---|---|"]
+    settings: dict[RunSpec, list[RunResult]] = {}
+    for result in sorted(results, key=lambda r: r.run.seed):
+        settings.setdefault(result.run.setting, []).append(result)
+    order = [run.setting for run in select_runs(["all"])]
+    for setting in sorted(settings, key=lambda s: order.index(s) if s in order else len(order)):
+        group = settings[setting]
+        finished = [r for r in group if r.status in ("done", "skipped") and r.history]
+        stats = [last_epochs(r.history) for r in finished]
+        not_finished = [f"{r.run.seed} {r.status}" for r in group if r not in finished]
+        if stats:
+            success = mean_std([s["success"] for s in stats], 3)
+            reward = mean_std([s["reward"] for s in stats], 1)
+            first = ", ".join(str(s["first_090"]) if s["first_090"] >= 0 else "never"
+                              for s in stats)
+        else:
+            success = reward = first = "—"
+        walls = [r.wall_seconds for r in finished if r.wall_seconds is not None]
+        wall = mean_std(walls, 0) if walls else "—"
+        seeds = str(len(finished)) + (f" ({', '.join(not_finished)})" if not_finished else "")
+        rows.append(f"| {setting.describe()} | {', '.join(problems_of(setting)) or '—'} "
+                    f"| {seeds} | {success} | {reward} | {first} | {wall} |")
+    return "\n".join(rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line.
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineErrorParser(
+        prog="experiments.py",
+        description="Run the handout's experiments (main.py runs) by problem name.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("names", nargs="+", choices=NAMES, metavar="NAME",
+                        help=f"problems to run: {', '.join(NAMES)}")
+    parser.add_argument("--seeds", type=integer_at_least(1), default=1,
+                        help=f"seeds per run: {FIRST_SEED}, {FIRST_SEED + 1}, ...")
+    parser.add_argument("--workers", type=integer_at_least(1), default=os.cpu_count() or 1,
+                        help="main.py processes running at once")
+    parser.add_argument("--log_root", default=DEFAULT_LOG_ROOT,
+                        help="folder the run folders go into")
+    parser.add_argument("--dry_run", action="store_true",
+                        help="print the main.py commands, one per line, and run nothing")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    runs = select_runs(args.names, args.seeds)
+    log_root = Path(args.log_root)
+    if args.dry_run:
+        for run in runs:
+            print(shlex.join(main_command(run, str(log_root))))
+        return 0
+
+    skipped, to_run, results = [], [], []
+    for run in runs:
+        state = run_state(run, log_root)
+        if state == "complete":
+            run_dir = log_root / run.name
+            skipped.append(RunResult(run, "skipped", load_wall_seconds(run_dir),
+                                     history=load_history(run_dir)))
+        elif state == "conflict":
+            results.append(RunResult(run, "failed", message=(
+                f"{log_root / run.name} holds a finished run with other flags; move it away "
+                "or choose another --log_root")))
+        else:
+            if state == "incomplete":
+                print(f"removing unfinished run folder {log_root / run.name}", flush=True)
+                shutil.rmtree(log_root / run.name)
+            to_run.append(run)
+    print(f"{len(runs)} runs: {len(skipped)} finished earlier, {len(to_run)} to run on "
+          f"{min(args.workers, max(len(to_run), 1))} workers; logs in {log_root}", flush=True)
+
+    start = time.perf_counter()
+    runner = Runner(log_root, args.workers)
+    try:
+        results += runner.run_all(to_run)
+    except KeyboardInterrupt:
+        print("\ninterrupted: run the same command again to finish the remaining runs",
+              file=sys.stderr)
+        return 130
+    wall = time.perf_counter() - start
+
+    results += skipped
+    failed = [r for r in results if r.status == "failed"]
+    for result in failed:
+        print(f"\nFAILED {result.run.name}: {result.message}", file=sys.stderr)
+    print(f"\n{summary_table(results)}\n")
+    print(f"{len(to_run)} runs in {wall:.0f} s wall with {args.workers} workers "
+          f"({len(skipped)} skipped, {len(failed)} failed). "
+          f"Figures: python plot_results.py --log_root {shlex.quote(str(log_root))}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
