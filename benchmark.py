@@ -3,6 +3,7 @@
     python benchmark.py                  # the bit-flip runs of the handout
     python benchmark.py --suite sawyer   # Sawyer env speed and the two Sawyer runs
     python benchmark.py --suite profile  # where the time of one epoch goes
+    python benchmark.py --suite large    # 50 bits: time until success >= 0.9
     python benchmark.py --suite all
 
 Each run is a separate ``main.py`` process, so its wall time and peak memory are its own. For
@@ -67,6 +68,32 @@ def run_main(flags: list[str], log_dir: Path, seed: int) -> dict[str, float]:
         "total_reward": sum(last_reward) / len(last_reward),
         "first_epoch_090": next((i for i, s in enumerate(success) if s >= 0.9), -1),
     }
+
+
+def time_to_success(flags: list[str], seed: int, window: int = 50,
+                    threshold: float = 0.9) -> str:
+    """When the success rate, averaged over ``window`` consecutive epochs, first reaches
+    ``threshold``: the epoch and the wall time from the start of ``main.py`` to that epoch."""
+    with tempfile.TemporaryDirectory() as log_dir:
+        result = run_main(flags, Path(log_dir), seed)
+        scalars = read_scalars(Path(log_dir) / "run")
+    success = scalars["eval_metrics/success_rate"]
+    epoch_seconds = scalars["timing/epoch_seconds"]
+    startup = result["wall_s"] - sum(epoch_seconds)  # imports, set-up and the final save
+    for end in range(window, len(success) + 1):
+        if sum(success[end - window:end]) / window >= threshold:
+            reached = startup + sum(epoch_seconds[:end])
+            return (f"mean success over epochs {end - window}-{end - 1} reached {threshold}: "
+                    f"{reached:.1f} s after start (whole run {result['wall_s']:.1f} s, "
+                    f"peak RSS {result['peak_rss_mb']:.0f} MB)")
+    return (f"never reached {threshold} over {window} epochs (last {window}: "
+            f"{result['success']:.3f}; run {result['wall_s']:.1f} s)")
+
+
+def large_suite(seed: int) -> None:
+    flags = ["--num_bits", "50", "--num_epochs", "1500", "--her_type", "future"]
+    print(f"main.py {' '.join(flags)} (the assignment's defaults otherwise):")
+    print("  " + time_to_success(flags, seed), flush=True)
 
 
 def print_header() -> None:
@@ -212,7 +239,7 @@ def profile_suite(seed: int, num_epochs: int = 200) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--suite", choices=("bit_flip", "sawyer", "profile", "all"),
+    parser.add_argument("--suite", choices=("bit_flip", "sawyer", "profile", "large", "all"),
                         default="bit_flip")
     parser.add_argument("--seed", type=int, default=42)
     args = parser.parse_args()
@@ -225,6 +252,9 @@ def main() -> int:
         print()
     if args.suite in ("profile", "all"):
         profile_suite(args.seed)
+        print()
+    if args.suite in ("large", "all"):
+        large_suite(args.seed)
     return 0
 
 
