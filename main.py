@@ -92,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
                         default=1e-3, help="Adam learning rate")
     parser.add_argument("--hidden_dim", type=integer_at_least(1), default=256,
                         help="units in the Q-network's hidden layer")
+    parser.add_argument("--epsilon", type=float_in(0, 1, low_inclusive=True, high_inclusive=True),
+                        default=0.0,
+                        help="probability of a random action while collecting; above 0 the "
+                             "logged metrics come from extra greedy episodes")
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, cuda:1, mps")
     parser.add_argument("--log_interval", type=integer_at_least(1), default=1,
                         help="write TensorBoard scalars every this many epochs")
@@ -188,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         gamma=args.gamma,
         lr=args.lr,
         hidden_dim=args.hidden_dim,
+        epsilon=args.epsilon,
         buffer_dtype=buffer_dtype,
         device=args.device,
         seed=args.random_seed,

@@ -84,6 +84,12 @@ def update_replay_buffer(
             # Relabel with the goal the episode actually ended at: the next_state of its last
             # transition.
             # BEGIN SOLUTION
+            # BEGIN PROMPT
+            # TODO: relabel for her_type 'final'
+            # new_goal: a copy of the next_state of the episode's last transition. Score this
+            # transition against it with env_reward_function(next_state, new_goal) and add the
+            # copy like the line above, with new_goal in place of goal: exactly one copy.
+            # END PROMPT
             new_goal = episode_experience[-1][3].copy()
             new_reward = env_reward_function(next_state, new_goal)
             replay_buffer.add(
@@ -97,6 +103,12 @@ def update_replay_buffer(
             # num_relabeled times: relabel with the next_state of a transition t' drawn
             # uniformly from t, t + 1, ..., T - 1 (the transition itself or a later one).
             # BEGIN SOLUTION
+            # BEGIN PROMPT
+            # TODO: relabel for her_type 'future'
+            # T is num_steps; np.random.randint(low, high) draws one of low, ..., high - 1. Take a
+            # copy of episode_experience[t'][3] (its next_state) as new_goal and add each copy
+            # as for 'final'.
+            # END PROMPT
             for _ in range(num_relabeled):
                 future_index = np.random.randint(t, num_steps)
                 new_goal = episode_experience[future_index][3].copy()
@@ -112,6 +124,10 @@ def update_replay_buffer(
             # num_relabeled times: relabel with the next_state of a transition drawn uniformly
             # from the whole episode, 0, 1, ..., T - 1.
             # BEGIN SOLUTION
+            # BEGIN PROMPT
+            # TODO: relabel for her_type 'random'
+            # As for 'future', with the index drawn from the whole episode instead.
+            # END PROMPT
             for _ in range(num_relabeled):
                 random_index = np.random.randint(0, num_steps)
                 new_goal = episode_experience[random_index][3].copy()
@@ -175,6 +191,28 @@ def optimize_q_network(
     return torch.stack(losses).mean().item()
 
 
+class EpsilonGreedy(nn.Module):
+    """The exploring behaviour policy: ``q_net``'s greedy action, or with probability
+    ``epsilon`` a uniformly random one.
+
+    It is a network whose Q-values are ``q_net``'s, except that a row explores by being replaced
+    with random numbers, whose argmax is a uniformly random action. So ``run_episode``, which
+    takes the argmax, explores without knowing it.
+    """
+
+    def __init__(self, q_net: nn.Module, epsilon: float, seed: int) -> None:
+        super().__init__()
+        self.q_net = q_net
+        self.epsilon = epsilon
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def forward(self, state_and_goal: torch.Tensor) -> torch.Tensor:
+        q_values = self.q_net(state_and_goal)
+        explore = torch.rand(q_values.shape[0], 1, generator=self.generator) < self.epsilon
+        noise = torch.rand(q_values.shape, generator=self.generator)
+        return torch.where(explore.to(q_values.device), noise.to(q_values.device), q_values)
+
+
 def seed_everything(seed: int) -> None:
     """Seed every global random source a solution might use: ``random``, NumPy and torch."""
     random.seed(seed)
@@ -217,6 +255,7 @@ def train(
     gamma: float = 0.98,
     lr: float = 1e-3,
     hidden_dim: int = 256,
+    epsilon: float = 0.0,
     buffer_dtype: np.typing.DTypeLike = np.float32,
     device: str = "cpu",
     seed: int = 42,
@@ -241,6 +280,9 @@ def train(
         gamma: discount factor, in (0, 1].
         lr: Adam learning rate.
         hidden_dim: width of the Q-network's hidden layer.
+        epsilon: probability of a random action while collecting episodes; 0 (the 2021
+            assignment) always acts greedily. Above 0, the logged success rate and total reward
+            come from ``num_episodes`` extra greedy episodes, which are not stored.
         buffer_dtype: dtype the replay buffer stores observations in; ``np.uint8`` is exact for
             bit vectors and takes a quarter of the memory of float32.
         device: torch device of the networks, e.g. ``"cpu"`` or ``"cuda"``.
@@ -263,7 +305,7 @@ def train(
             "steps_per_episode": steps_per_episode, "num_relabeled": num_relabeled,
             "num_episodes": num_episodes, "opt_steps": opt_steps, "batch_size": batch_size,
             "buffer_size": buffer_size, "gamma": gamma, "lr": lr, "hidden_dim": hidden_dim,
-            "device": device, "seed": seed,
+            "epsilon": epsilon, "device": device, "seed": seed,
         }
     device = torch.device(device)
     if device.type == "cpu":
@@ -283,6 +325,7 @@ def train(
     q_net = QNetwork(2 * state_dim, num_actions, hidden_dim).to(device)
     target_net = QNetwork(2 * state_dim, num_actions, hidden_dim).to(device)
     copy_to_target(q_net, target_net)
+    behaviour_net = EpsilonGreedy(q_net, epsilon, seed) if epsilon > 0 else q_net
     optimizer = torch.optim.Adam(q_net.parameters(), lr=lr, fused=True)
     replay_buffer = ReplayBuffer(buffer_size, 2 * state_dim, seed=seed, storage_dtype=buffer_dtype)
 
@@ -308,14 +351,20 @@ def train(
             total_reward = 0.0
             for _ in range(num_episodes):
                 episode_experience, episodic_return, succeeded = run_episode(
-                    env, q_net, steps_per_episode
+                    env, behaviour_net, steps_per_episode
                 )
                 update_replay_buffer(
                     replay_buffer, episode_experience, her_type, reward_function, num_relabeled
                 )
-                successes += int(succeeded)
-                total_reward += episodic_return
                 env_steps += len(episode_experience)
+                if epsilon == 0:  # greedy episodes: they are also the evaluation
+                    successes += int(succeeded)
+                    total_reward += episodic_return
+            if epsilon > 0:  # exploring episodes say little of the greedy policy: evaluate it
+                for _ in range(num_episodes):
+                    _, episodic_return, succeeded = run_episode(env, q_net, steps_per_episode)
+                    successes += int(succeeded)
+                    total_reward += episodic_return
 
             td_loss = optimize_q_network(q_net, target_net, optimizer, replay_buffer,
                                          opt_steps, batch_size, gamma, device)

@@ -7,7 +7,9 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from bit_flip_env import BitFlipEnv
 from q_network import QNetwork
-from trainer import train
+from trainer import EpsilonGreedy, train
+
+pytestmark = pytest.mark.student_code  # training runs the students' code (tests/conftest.py)
 
 HANDOUT_TAGS = {"eval_metrics/total_reward", "eval_metrics/success_rate", "train_metrics/td_loss"}
 
@@ -91,3 +93,33 @@ def test_saves_the_trained_network_with_its_flags(tmp_path):
     x = torch.rand(3, 8)
     assert torch.equal(net(x), result.q_net(x))
     assert (tmp_path / "run" / "config.json").exists()
+
+
+def test_epsilon_greedy_acts_randomly_at_rate_epsilon():
+    torch.manual_seed(0)
+    net = QNetwork(4, 4)
+    greedy = net(torch.zeros(1, 4)).argmax().item()
+    explorer = EpsilonGreedy(net, epsilon=0.4, seed=0)
+    actions = explorer(torch.zeros(20000, 4)).argmax(dim=1)
+    # Greedy with probability 0.6, plus 0.4 / 4 when the random action happens to be greedy.
+    assert (actions == greedy).float().mean().item() == pytest.approx(0.7, abs=0.02)
+    counts = torch.bincount(actions, minlength=4).float()
+    others = [counts[a].item() / 20000 for a in range(4) if a != greedy]
+    assert others == pytest.approx([0.1, 0.1, 0.1], abs=0.015)
+
+
+def test_epsilon_zero_explorer_is_the_greedy_network():
+    net = QNetwork(4, 3)
+    x = torch.rand(50, 4)
+    assert torch.equal(EpsilonGreedy(net, epsilon=0.0, seed=0)(x), net(x))
+
+
+def test_exploring_runs_log_separate_greedy_episodes_and_are_reproducible(tmp_path):
+    first = train_bits(tmp_path, "a", 5, 6, "final", epsilon=0.3)
+    second = train_bits(tmp_path, "b", 5, 6, "final", epsilon=0.3)
+    assert [(s.success_rate, s.td_loss) for s in first.history] == [
+        (s.success_rate, s.td_loss) for s in second.history]
+    greedy = train_bits(tmp_path, "c", 5, 6, "final")
+    assert [s.td_loss for s in first.history] != [s.td_loss for s in greedy.history]
+    for stats in first.history:
+        assert -16 * 5 <= stats.total_reward <= -16  # 16 evaluation episodes, as without it
