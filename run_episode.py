@@ -46,7 +46,20 @@ def run_episode(
     episodic_return = 0.0
     succeeded = False
     for _ in range(steps_per_episode):
+        # One step: the greedy action for (state, goal), the env's answer, the transition; the
+        # loop ends early when the episode terminates or is truncated.
         # BEGIN SOLUTION
+        # BEGIN PROMPT
+        # TODO: take one greedy step and record its transition
+        # 1. action: the argmax of q_net over concat(state, goal) fed as a batch of one row,
+        #    a float32 tensor of shape (1, 2 * state_dim) on `device`, under torch.no_grad();
+        #    pass env.step a Python int.
+        # 2. next_state: the new observation's "observation" as a float32 array.
+        # 3. Append (state, action, float(reward), next_state, goal) to episode_experience, add
+        #    the reward to episodic_return, and count info["successful_this_state"] of every
+        #    step towards succeeded.
+        # 4. Continue from next_state; break once terminated or truncated is True.
+        # END PROMPT
         # The greedy action: argmax of Q(concat(state, goal)), evaluated as a batch of one.
         with torch.no_grad():
             state_and_goal = torch.as_tensor(np.concatenate([state, goal]), device=device)

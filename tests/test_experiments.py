@@ -127,6 +127,7 @@ def test_finished_run_is_skipped(tmp_path, tiny_problem, monkeypatch, capsys):
     assert sorted(path.name for path in tmp_path.iterdir()) == [run_dir.name]
 
 
+@pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 @pytest.mark.parametrize("leftover", ["checkpoint_short_of_epochs", "no_checkpoint"])
 def test_unfinished_run_folder_is_removed_and_rerun(tmp_path, tiny_problem, leftover):
     tiny_problem(TINY)
@@ -142,6 +143,7 @@ def test_unfinished_run_folder_is_removed_and_rerun(tmp_path, tiny_problem, left
     assert experiments.run_state(TINY, tmp_path) == "complete"
 
 
+@pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_failing_run_is_reported_and_the_others_still_run(tmp_path, tiny_problem, capsys):
     broken = RunSpec("bit_flip", 3, 2, "last")  # main.py rejects --her_type last
     tiny_problem(broken, TINY)

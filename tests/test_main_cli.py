@@ -99,6 +99,7 @@ def test_existing_run_folder_is_never_reused(tmp_path):
     assert (first / "keep.txt").read_text() == "old run"
 
 
+@pytest.mark.student_code  # trains, so it runs the students' code
 def test_short_run_trains_and_writes_its_folder(tmp_path):
     result = run_main("--env", "bit_flip", "--num_bits", "4", "--num_epochs", "3",
                       "--her_type", "final", "--log_dir", str(tmp_path))
@@ -108,6 +109,7 @@ def test_short_run_trains_and_writes_its_folder(tmp_path):
     assert list(run_dir.glob("events.out.tfevents.*"))
 
 
+@pytest.mark.student_code  # trains, so it runs the students' code
 def test_bit_flip_runs_without_mujoco(tmp_path):
     # Importing mujoco fails in this interpreter, as on a machine without it.
     code = (
@@ -121,6 +123,7 @@ def test_bit_flip_runs_without_mujoco(tmp_path):
     assert result.returncode == 0, result.stderr
 
 
+@pytest.mark.student_code  # trains, so it runs the students' code
 @pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process is POSIX-only")
 def test_ctrl_c_keeps_the_logs_and_saves_the_model(tmp_path):
     process = subprocess.Popen(

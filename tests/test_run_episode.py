@@ -10,6 +10,8 @@ from bit_flip_env import BitFlipEnv
 from q_network import QNetwork
 from run_episode import run_episode
 
+pytestmark = pytest.mark.student_code  # every test here runs run_episode (tests/conftest.py)
+
 
 class ScriptedEnv(gym.Env):
     """A goal env with a scripted course: state t is (t, 0), the goal is (0, 2.5).

@@ -9,7 +9,7 @@ from bit_flip_env import BitFlipEnv
 from q_network import QNetwork
 from trainer import EpsilonGreedy, train
 
-pytestmark = pytest.mark.student_code  # training runs the students' code (tests/conftest.py)
+student_code = pytest.mark.student_code  # trains, so it runs the students' code
 
 HANDOUT_TAGS = {"eval_metrics/total_reward", "eval_metrics/success_rate", "train_metrics/td_loss"}
 
@@ -26,6 +26,7 @@ def train_bits(tmp_path, name, num_bits, num_epochs, her_type, seed=42, **kwargs
                  steps_per_episode=num_bits, seed=seed, progress=False, **kwargs)
 
 
+@student_code
 def test_six_bits_with_final_reaches_full_success_within_100_epochs(tmp_path):
     result = train_bits(tmp_path, "run", 6, 100, "final")
     success = [s.success_rate for s in result.history]
@@ -33,12 +34,14 @@ def test_six_bits_with_final_reaches_full_success_within_100_epochs(tmp_path):
     assert np.mean(success[-10:]) >= 0.9
 
 
+@student_code
 def test_no_hindsight_on_15_bits_stays_at_zero_success(tmp_path):
     result = train_bits(tmp_path, "run", 15, 50, "no_hindsight")
     assert [s.success_rate for s in result.history] == [0.0] * 50
     assert all(s.total_reward == -16 * 15 for s in result.history)
 
 
+@student_code
 @pytest.mark.parametrize("her_type", ["final", "future", "random"])
 def test_same_seed_gives_identical_scalars(tmp_path, her_type):
     first = train_bits(tmp_path, "a", 5, 8, her_type)
@@ -50,12 +53,14 @@ def test_same_seed_gives_identical_scalars(tmp_path, her_type):
         assert first_logged[tag] == second_logged[tag]
 
 
+@student_code
 def test_different_seeds_give_different_runs(tmp_path):
     first = train_bits(tmp_path, "a", 5, 5, "future", seed=1)
     second = train_bits(tmp_path, "b", 5, 5, "future", seed=2)
     assert [s.td_loss for s in first.history] != [s.td_loss for s in second.history]
 
 
+@student_code
 def test_logs_the_handout_tags_once_per_epoch(tmp_path):
     train_bits(tmp_path, "run", 4, 6, "final")
     scalars = read_scalars(tmp_path / "run")
@@ -65,6 +70,7 @@ def test_logs_the_handout_tags_once_per_epoch(tmp_path):
         assert [step for step, _ in scalars[tag]] == list(range(6))
 
 
+@student_code
 def test_logged_values_are_the_epoch_statistics(tmp_path):
     result = train_bits(tmp_path, "run", 4, 5, "final")
     scalars = read_scalars(tmp_path / "run")
@@ -77,12 +83,14 @@ def test_logged_values_are_the_epoch_statistics(tmp_path):
         assert -16 * 4 <= stats.total_reward <= -16
 
 
+@student_code
 def test_log_interval_thins_the_scalars_but_keeps_the_last_epoch(tmp_path):
     train_bits(tmp_path, "run", 4, 7, "final", log_interval=3)
     steps = [step for step, _ in read_scalars(tmp_path / "run")["eval_metrics/success_rate"]]
     assert steps == [0, 3, 6]
 
 
+@student_code
 def test_saves_the_trained_network_with_its_flags(tmp_path):
     result = train_bits(tmp_path, "run", 4, 3, "future")
     checkpoint = torch.load(result.checkpoint_path, weights_only=False)
@@ -114,6 +122,7 @@ def test_epsilon_zero_explorer_is_the_greedy_network():
     assert torch.equal(EpsilonGreedy(net, epsilon=0.0, seed=0)(x), net(x))
 
 
+@student_code
 def test_exploring_runs_log_separate_greedy_episodes_and_are_reproducible(tmp_path):
     first = train_bits(tmp_path, "a", 5, 6, "final", epsilon=0.3)
     second = train_bits(tmp_path, "b", 5, 6, "final", epsilon=0.3)

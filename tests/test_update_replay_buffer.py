@@ -14,6 +14,18 @@ import pytest
 
 from trainer import HERType, update_replay_buffer
 
+student_code = pytest.mark.student_code  # see tests/conftest.py
+
+
+def strategy(her_type, *values):
+    """A parameter for ``her_type``, marked as student code unless it is no_hindsight."""
+    marks = () if HERType(her_type) == HERType.NO_HINDSIGHT else student_code
+    return pytest.param(her_type, *values, marks=marks, id=HERType(her_type).value)
+
+
+# Every strategy; only no_hindsight runs no code of the students.
+EVERY_STRATEGY = [strategy(her_type) for her_type in HERType]
+
 STATE_DIM = 3
 GOAL = np.array([9.0, -9.0, 9.0], dtype=np.float32)
 
@@ -104,7 +116,8 @@ def relabeled_goal_indices(episode, her_type, repeats, num_relabeled=4):
 
 @pytest.mark.parametrize(
     ("her_type", "copies_per_step"),
-    [("no_hindsight", 1), ("final", 2), ("future", 1 + 4), ("random", 1 + 4)],
+    [strategy("no_hindsight", 1), strategy("final", 2), strategy("future", 1 + 4),
+     strategy("random", 1 + 4)],
 )
 def test_adds_the_right_number_of_transitions(her_type, copies_per_step):
     episode = make_episode(6)
@@ -112,6 +125,7 @@ def test_adds_the_right_number_of_transitions(her_type, copies_per_step):
     assert len(buffer.added) == copies_per_step * 6
 
 
+@student_code
 @pytest.mark.parametrize("her_type", ["future", "random"])
 def test_num_relabeled_sets_the_copies_of_future_and_random(her_type):
     episode = make_episode(5)
@@ -120,6 +134,7 @@ def test_num_relabeled_sets_the_copies_of_future_and_random(her_type):
     assert per_step == {t: 7 for t in range(5)}
 
 
+@student_code
 def test_final_adds_one_copy_whatever_num_relabeled():
     episode = make_episode(5)
     _, stored = relabel(episode, "final", num_relabeled=7)
@@ -127,7 +142,7 @@ def test_final_adds_one_copy_whatever_num_relabeled():
     assert per_step == {t: 1 for t in range(5)}
 
 
-@pytest.mark.parametrize("her_type", list(HERType))
+@pytest.mark.parametrize("her_type", EVERY_STRATEGY)
 def test_accepts_the_enum_and_its_string(her_type):
     episode = make_episode(3)
     by_enum, _ = relabel(episode, her_type)
@@ -137,7 +152,7 @@ def test_accepts_the_enum_and_its_string(her_type):
 
 # --- the original transitions ------------------------------------------------------------------
 
-@pytest.mark.parametrize("her_type", list(HERType))
+@pytest.mark.parametrize("her_type", EVERY_STRATEGY)
 def test_every_original_transition_is_stored_once_unchanged(her_type):
     episode = make_episode(6)
     _, stored = relabel(episode, her_type)
@@ -147,7 +162,7 @@ def test_every_original_transition_is_stored_once_unchanged(her_type):
         assert item.reward == pytest.approx(episode[item.t][2])
 
 
-@pytest.mark.parametrize("her_type", list(HERType))
+@pytest.mark.parametrize("her_type", EVERY_STRATEGY)
 def test_episode_experience_is_left_unchanged(her_type):
     episode = make_episode(6)
     before = copy.deepcopy(episode)
@@ -158,7 +173,7 @@ def test_episode_experience_is_left_unchanged(her_type):
             np.testing.assert_array_equal(after_item, before_item)
 
 
-@pytest.mark.parametrize("her_type", list(HERType))
+@pytest.mark.parametrize("her_type", EVERY_STRATEGY)
 def test_stored_arrays_alias_neither_the_episode_nor_each_other(her_type):
     episode = make_episode(5)
     buffer, _ = relabel(episode, her_type)
@@ -173,6 +188,7 @@ def test_stored_arrays_alias_neither_the_episode_nor_each_other(her_type):
 
 # --- relabeled goals and rewards ----------------------------------------------------------------
 
+@student_code
 @pytest.mark.parametrize("her_type", ["final", "future", "random"])
 def test_relabeled_reward_is_the_reward_of_next_state_for_the_new_goal(her_type):
     episode = make_episode(6)
@@ -182,6 +198,7 @@ def test_relabeled_reward_is_the_reward_of_next_state_for_the_new_goal(her_type)
             assert item.reward == pytest.approx(distance_reward(item.next_state, item.goal))
 
 
+@student_code
 @pytest.mark.parametrize("her_type", ["final", "future", "random"])
 def test_relabeled_goal_is_the_next_state_of_an_episode_step(her_type):
     episode = make_episode(6)
@@ -193,6 +210,7 @@ def test_relabeled_goal_is_the_next_state_of_an_episode_step(her_type):
             )
 
 
+@student_code
 def test_final_goal_is_the_next_state_of_the_last_transition():
     episode = make_episode(6)
     _, stored = relabel(episode, "final")
@@ -206,6 +224,7 @@ def test_final_goal_is_the_next_state_of_the_last_transition():
     assert relabeled[-1].reward == 0.0
 
 
+@student_code
 def test_future_goals_come_only_from_the_same_or_later_steps():
     episode = make_episode(5)
     drawn = relabeled_goal_indices(episode, "future", repeats=50)
@@ -213,6 +232,7 @@ def test_future_goals_come_only_from_the_same_or_later_steps():
         assert set(counts) <= set(range(t, 5)), f"step {t} drew goals from steps {sorted(counts)}"
 
 
+@student_code
 def test_future_goals_cover_every_step_from_t_to_the_end_uniformly():
     episode = make_episode(5)
     drawn = relabeled_goal_indices(episode, "future", repeats=300)
@@ -224,6 +244,7 @@ def test_future_goals_cover_every_step_from_t_to_the_end_uniformly():
             assert abs(counts[index] - expected) < 0.25 * expected, (t, dict(counts))
 
 
+@student_code
 def test_future_includes_the_transition_itself():
     episode = make_episode(1)
     _, stored = relabel(episode, "future")
@@ -234,6 +255,7 @@ def test_future_includes_the_transition_itself():
         assert item.reward == 0.0
 
 
+@student_code
 def test_random_goals_cover_the_whole_episode_uniformly():
     episode = make_episode(5)
     drawn = relabeled_goal_indices(episode, "random", repeats=300)
@@ -244,6 +266,7 @@ def test_random_goals_cover_the_whole_episode_uniformly():
             assert abs(counts[index] - expected) < 0.25 * expected, (t, dict(counts))
 
 
+@student_code
 @pytest.mark.parametrize("her_type", ["final", "future", "random"])
 def test_episode_of_one_step_relabels_with_its_own_next_state(her_type):
     episode = make_episode(1)
@@ -253,6 +276,7 @@ def test_episode_of_one_step_relabels_with_its_own_next_state(her_type):
             np.testing.assert_array_equal(item.goal, make_state(1))
 
 
+@student_code
 def test_relabeled_bit_flip_transitions_use_the_env_reward():
     from bit_flip_env import BitFlipEnv
 

@@ -1,0 +1,326 @@
+"""Grade one submission, or a folder of them.
+
+    python -m course.grade SUBMISSION [--out results.json]
+    python -m course.grade --batch FOLDER [--out dist/grades]
+
+SUBMISSION is a zip or a folder holding ``trainer.py`` and ``run_episode.py`` (anywhere inside).
+For each group of graded tests, a fresh workspace is made from the reference files with the
+student's two files in place of the solved ones (the handout's starter for a missing one), and
+the group's probes run in a child process with a time and a memory limit (``sandbox``). The
+checks then judge the records here, in the grading process (``graded_tests``), and points come
+from ``course/points.json``. ``results.json`` is always written, also when the submission is
+broken or the grader itself fails.
+
+With ``--batch``, every subfolder and zip of FOLDER is one student's submission: each gets
+``OUT/<name>/results.json``, and ``OUT/scores.csv`` lists them all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import fnmatch
+import json
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from course import report
+from course.graded_tests import CheckFailed, GradedTest, Group, Skipped, build_suite
+from course.markers import make_starter
+from course.project_files import runtime_files
+from course.sandbox import ChildRun, run_probes
+from course.submission import STUDENT_FILES, Submission, find_submission
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_POINTS = Path(__file__).resolve().parent / "points.json"
+DEFAULT_MEMORY_MB = 4096
+VISIBILITIES = ("visible", "hidden", "after_due_date", "after_published")
+SIGNATURES = {
+    "update_replay_buffer": "update_replay_buffer(replay_buffer, episode_experience, her_type, "
+                            "env_reward_function, num_relabeled=4)",
+    "run_episode": "run_episode(env, q_net, steps_per_episode)",
+    "train": "train(env, run_dir, *, num_epochs, her_type, steps_per_episode, ...)",
+}
+MAX_DIFF_LINES = 400
+
+
+def load_points(path: Path, tests: Sequence[GradedTest]) -> dict[str, dict[str, Any]]:
+    """Points and visibility per test; the file must name exactly the suite's tests."""
+    entries = json.loads(path.read_text(encoding="utf-8"))["tests"]
+    names = {test.name for test in tests}
+    missing, extra = sorted(names - set(entries)), sorted(set(entries) - names)
+    if missing or extra:
+        raise ValueError(f"{path}: no points for {missing}; points for unknown tests {extra}")
+    for name, entry in entries.items():
+        if not isinstance(entry.get("points"), int | float) or entry["points"] < 0:
+            raise ValueError(f"{path}: {name}: points must be a number >= 0")
+        if entry.get("visibility") not in VISIBILITIES:
+            raise ValueError(f"{path}: {name}: visibility must be one of {VISIBILITIES}")
+    return entries
+
+
+def select(tests: list[GradedTest], only: Sequence[str] | None) -> list[GradedTest]:
+    if not only:
+        return tests
+    for pattern in only:
+        if not any(fnmatch.fnmatchcase(test.name, pattern) for test in tests):
+            raise ValueError(f"--only {pattern!r} matches no graded test")
+    return [t for t in tests if any(fnmatch.fnmatchcase(t.name, p) for p in only)]
+
+
+def reference_starters(root: Path) -> dict[str, str]:
+    """The handout's version of each student file (the grader's root may hold it already)."""
+    return {name: make_starter((root / name).read_bytes().decode("utf-8"), name)
+            for name in STUDENT_FILES}
+
+
+def make_workspace(folder: Path, root: Path, files: dict[str, bytes]) -> None:
+    for name in runtime_files(root):
+        target = folder / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(root / name, target)
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+
+
+def run_group(group: Group, probe_ids: set[str], root: Path, files: dict[str, bytes],
+              fallback: Path, time_limit_s: float | None, memory_limit_mb: int) -> ChildRun:
+    """One child process for the group's probes that the chosen tests read."""
+    probes = [probe.request() for probe in group.probes if probe.id in probe_ids]
+    with tempfile.TemporaryDirectory(prefix=f"grade-{group.name}-") as folder:
+        workspace = Path(folder)
+        make_workspace(workspace, root, files)
+        return run_probes(workspace, probes,
+                          time_limit_s=time_limit_s or group.time_limit_s,
+                          memory_limit_mb=memory_limit_mb, fallback_run_episode=fallback)
+
+
+# --- turning what came back into verdicts ---------------------------------------------------------
+
+def error_message(record: dict[str, Any], run: ChildRun) -> str:
+    error = record["error"]
+    kind, message, where = error["type"], error["message"], error.get("where")
+    at = f" ({where})" if where else ""
+    if record.get("phase") == "import":
+        text = f"importing {record['module']}.py failed: {kind}: {message}{at}"
+        if error.get("text"):
+            text += f"\n    {error['text']}"
+        return text
+    if kind == "NotImplementedError":
+        return f"not implemented yet: {message}{at}"
+    if kind == "MemoryError":
+        return (f"ran out of memory (the limit is {run.memory_limit_mb} MB){at}; is something "
+                "growing without bound?")
+    text = f"{kind}: {message}{at}"
+    if error.get("signature"):
+        function = error["signature"].split("(")[0]
+        expected = SIGNATURES.get(function)
+        text += f"\nyour function is {error['signature']}"
+        if expected:
+            text += f"; the grader calls {expected}, as the handout defines it"
+    if error.get("traceback"):
+        text += f"\n{error['traceback'].rstrip()}"
+    return text
+
+
+def missing_message(probe_id: str, run: ChildRun) -> str:
+    running = next((p for p in reversed(run.started) if p not in run.records), probe_id)
+    if run.timed_out:
+        return (f"timed out: your code was still running after {run.time_limit_s:g} s "
+                f"(in probe {running}); is there a loop that never ends?")
+    tail = run.output.strip()[-600:]
+    code = run.returncode
+    how = f"was killed by signal {-code}" if code is not None and code < 0 else \
+        f"exited with status {code}"
+    text = (f"the process running your code {how} before this test's probe ({probe_id}) "
+            "finished; code must not exit, kill its process or crash the interpreter")
+    if code is not None and code < 0:
+        text += f" (a memory limit of {run.memory_limit_mb} MB applies)"
+    return text + (f"\nlast output:\n{tail}" if tail else "")
+
+
+def evaluate(test: GradedTest, run: ChildRun) -> tuple[str, str]:
+    """(status, message) of one test from its group's records."""
+    data = {}
+    for probe_id in test.probes:
+        record = run.records.get(probe_id)
+        if record is None:
+            return "failed", missing_message(probe_id, run)
+        if record["event"] == "skipped":
+            return "skipped", record.get("reason", "")
+        if record["event"] == "error":
+            return "failed", error_message(record, run)
+        data[probe_id] = record["data"]
+    try:
+        return "passed", test.check(data)
+    except CheckFailed as failure:
+        return "failed", str(failure)
+    except Skipped as skip:
+        return "skipped", str(skip)
+    except Exception as error:  # a value shaped unlike anything the check expects
+        return "failed", (f"the grader could not make sense of what your code returned "
+                          f"({type(error).__name__}: {error})")
+
+
+def _diff(starter: str, submitted: bytes, name: str) -> str:
+    text = submitted.decode("utf-8", errors="replace")
+    lines = list(difflib.unified_diff(starter.splitlines(keepends=True),
+                                      text.splitlines(keepends=True),
+                                      f"handout/{name}", f"submission/{name}"))
+    if len(lines) > MAX_DIFF_LINES:
+        lines = lines[:MAX_DIFF_LINES] + [f"... ({len(lines) - MAX_DIFF_LINES} more lines)\n"]
+    return "".join(line if line.endswith("\n") else line + "\n" for line in lines)
+
+
+def grade_submission(
+    path: Path,
+    *,
+    points_path: Path = DEFAULT_POINTS,
+    only: Sequence[str] | None = None,
+    time_limit_s: float | None = None,
+    memory_limit_mb: int = DEFAULT_MEMORY_MB,
+    jobs: int | None = None,
+    root: Path = REPO,
+) -> report.Grading:
+    """Grade the submission at ``path``; problems with the submission become failed tests."""
+    start = time.monotonic()
+    groups, tests = build_suite()
+    points = load_points(points_path, tests)
+    tests = select(tests, only)
+    starters = reference_starters(root)
+    submission: Submission = find_submission(path)
+    grading = report.Grading()
+    if submission.problem:
+        grading.notes.append(submission.problem)
+    else:
+        grading.notes.extend(submission.notes)
+    files = {name: submission.files.get(name, starters[name].encode("utf-8"))
+             for name in STUDENT_FILES}
+    for name, data in submission.files.items():
+        grading.diffs[name] = _diff(starters[name], data, name)
+
+    needed = {test.group for test in tests}
+    probe_ids = {probe_id for test in tests for probe_id in test.probes}
+    chosen_groups = [group for group in groups if group.name in needed]
+    with tempfile.TemporaryDirectory(prefix="grade-fallback-") as fallback_folder:
+        fallback = Path(fallback_folder) / "run_episode.py"
+        fallback.write_text(starters["run_episode.py"], encoding="utf-8")
+        workers = jobs or min(4, os.cpu_count() or 1)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = {group.name: pool.submit(run_group, group, probe_ids, root, files,
+                                               fallback, time_limit_s, memory_limit_mb)
+                       for group in chosen_groups}
+            runs = {name: future.result() for name, future in futures.items()}
+
+    for test in tests:
+        status, message = evaluate(test, runs[test.group])
+        entry = points[test.name]
+        max_score = 0.0 if status == "skipped" else float(entry["points"])
+        score = max_score if status == "passed" else 0.0
+        grading.tests.append(report.TestResult(test.name, test.description, score, max_score,
+                                               entry["visibility"], status, message))
+    for group in chosen_groups:
+        run = runs[group.name]
+        if run.output_bytes:
+            kept = run.output[:1500]
+            cut = " (only the start is kept)" if run.output_bytes > len(kept) else ""
+            grading.code_output.append(f"Your code printed {run.output_bytes} bytes while "
+                                       f"running {group.name}{cut}:\n{kept}")
+    grading.seconds = time.monotonic() - start
+    return grading
+
+
+# --- command line ---------------------------------------------------------------------------------
+
+def grade_to_file(path: Path, out: Path, **options: Any) -> report.Grading | None:
+    """Grade and write results.json, whatever happens; returns None on a grader failure."""
+    start = time.monotonic()
+    try:
+        grading = grade_submission(path, **options)
+    except Exception as error:  # the grader's own failure: still leave a visible results.json
+        report.write_json(report.internal_error_json(error, time.monotonic() - start), out)
+        print(f"{path}: grader error: {type(error).__name__}: {error}", file=sys.stderr)
+        return None
+    report.write_json(report.results_json(grading), out)
+    return grading
+
+
+def submissions_in(folder: Path) -> list[Path]:
+    return sorted(entry for entry in folder.iterdir()
+                  if not entry.name.startswith((".", "__"))
+                  and (entry.is_dir() or entry.suffix.lower() == ".zip"))
+
+
+def grade_batch(folder: Path, out: Path, **options: Any) -> list[dict[str, Any]]:
+    rows = []
+    seen: set[str] = set()
+    for entry in submissions_in(folder):
+        student = entry.stem if entry.is_file() else entry.name
+        if student in seen:  # both "alice/" and "alice.zip": keep their results apart
+            student = entry.name
+        seen.add(student)
+        grading = grade_to_file(entry, out / student / "results.json", **options)
+        if grading is None:
+            rows.append({"student": student, "score": 0, "problem": "grader error, see its "
+                         "results.json"})
+            continue
+        public, hidden = grading.counts(public=True), grading.counts(public=False)
+        rows.append({"student": student, "score": grading.score, "max_score": grading.max_score,
+                     "public_passed": public[0], "public_total": public[1],
+                     "hidden_passed": hidden[0], "hidden_total": hidden[1],
+                     "problem": "; ".join(n for n in grading.notes if "not found" in n)})
+        print(f"{student}: {grading.score:g} / {grading.max_score:g}", flush=True)
+    report.write_scores_csv(rows, out / "scores.csv")
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m course.grade", description=__doc__.split(
+        "\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("submission", type=Path, help="a zip or folder (with --batch: a folder "
+                        "of them, one per student)")
+    parser.add_argument("--batch", action="store_true", help="grade every subfolder and zip")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results.json to write (default ./results.json); with --batch, the "
+                             "folder for the results (default dist/grades)")
+    parser.add_argument("--points", type=Path, default=DEFAULT_POINTS,
+                        help="the points file: points and visibility per test")
+    parser.add_argument("--only", action="append", metavar="PATTERN",
+                        help="grade only the tests matching this glob, e.g. 'final.*' (repeatable)")
+    parser.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                        help="wall-time limit of each child process (default: per group)")
+    parser.add_argument("--memory-limit-mb", type=int, default=DEFAULT_MEMORY_MB,
+                        help="address-space limit of each child process")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="child processes run at once (default: CPU count, at most 4)")
+    args = parser.parse_args(argv)
+    options = {"points_path": args.points, "only": args.only, "time_limit_s": args.time_limit,
+               "memory_limit_mb": args.memory_limit_mb, "jobs": args.jobs}
+    if args.batch:
+        if not args.submission.is_dir():
+            parser.error(f"--batch needs a folder, got {args.submission}")
+        out = args.out or REPO / "dist" / "grades"
+        rows = grade_batch(args.submission, out, **options)
+        print(f"graded {len(rows)} submissions; wrote {out / 'scores.csv'}")
+        return 0
+    out = args.out or Path("results.json")
+    grading = grade_to_file(args.submission, out, **options)
+    if grading is not None:
+        print(report.table(grading))
+        print()
+        print(report.summary(grading))
+        for note in grading.notes:
+            print(f"note: {note}")
+    print(f"wrote {out}")
+    return 0 if grading is not None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

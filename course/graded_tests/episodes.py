@@ -1,0 +1,405 @@
+"""Graded tests of ``run_episode``: greedy actions, the stored transitions, when episodes end.
+
+The probe (``probe.probe_run_episode``) hands the student's function a recording env and a linear
+Q-network ``Q(x) = W x + b`` whose weights are chosen here, and logs one timeline of what happened:
+each ``env.reset``, each forward pass of the network (its input) and each ``env.step`` (the action
+and what the env answered). The checks replay that timeline: with W known, the greedy action of
+every step is computed here; with the env's answers known, so are the transitions, the return,
+the episode's length and whether it succeeded.
+
+The scripted env moves the state by ``delta[action]``, so the states depend on the actions taken,
+and returns float64 observations unless asked otherwise (the transitions must still be float32).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from course.graded_tests import CheckFailed, GradedTest, Group, Probe
+from course.graded_tests.values import finite, integer, number, sequence, show, vector
+
+TIME_LIMIT_S = 60.0
+
+
+# --- inputs --------------------------------------------------------------------------------------
+
+def _float32_list(array: Any) -> list:
+    return np.asarray(array, dtype=np.float32).astype(np.float64).tolist()
+
+
+def script(rng: np.random.Generator, state_dim: int, num_actions: int, length: int, *,
+           terminate_at: int | None = None, truncate_at: int | None = None,
+           success_at: tuple[int, ...] = (), obs_dtype: str = "float64") -> dict[str, Any]:
+    """What the scripted env does at steps 1..length (1-based, as in "terminates at step 3")."""
+    steps = range(1, length + 1)
+    success = [step in success_at for step in steps]
+    rewards = [0.0 if hit else float(-rng.uniform(0.5, 2.0)) for hit in success]
+    return {
+        "start": _float32_list(rng.normal(size=state_dim)),
+        "goal": _float32_list(rng.normal(size=state_dim)),
+        "deltas": _float32_list(0.5 * rng.normal(size=(num_actions, state_dim))),
+        "rewards": _float32_list(rewards),
+        "success": success,
+        "terminated": [step == terminate_at for step in steps],
+        "truncated": [step == truncate_at for step in steps],
+        "obs_dtype": obs_dtype,
+    }
+
+
+def q_weights(rng: np.random.Generator, state_dim: int, num_actions: int) -> dict[str, Any]:
+    return {"weights": _float32_list(rng.normal(size=(num_actions, 2 * state_dim))),
+            "bias": _float32_list(0.1 * rng.normal(size=num_actions))}
+
+
+def scripted_probe(probe_id: str, rng: np.random.Generator, state_dim: int, num_actions: int,
+                   steps_per_episode: int, *, calls: int = 1, **script_options: Any) -> Probe:
+    length = steps_per_episode + 3  # room to see a loop that does not stop when it should
+    args = {"env": "scripted", "steps_per_episode": steps_per_episode, "calls": calls,
+            "script": script(rng, state_dim, num_actions, length, **script_options),
+            **q_weights(rng, state_dim, num_actions)}
+    return Probe(probe_id, "run_episode", args, seed=int(rng.integers(1000)))
+
+
+def bit_flip_probe(probe_id: str, rng: np.random.Generator, num_bits: int) -> Probe:
+    args = {"env": "bit_flip", "num_bits": num_bits, "env_seed": int(rng.integers(1000)),
+            "steps_per_episode": num_bits, **q_weights(rng, num_bits, num_bits)}
+    return Probe(probe_id, "run_episode", args, seed=int(rng.integers(1000)))
+
+
+# --- reading the timeline -----------------------------------------------------------------------
+
+@dataclass
+class Step:
+    action: dict[str, Any]  # as the env received it (described)
+    state_before: np.ndarray
+    state_after: np.ndarray
+    reward: float
+    terminated: bool
+    truncated: bool
+    success: bool
+    forwards: list[dict[str, Any]] = field(default_factory=list)  # network calls before it
+
+
+@dataclass
+class Call:
+    """One call of run_episode: what the env saw and what the function returned."""
+
+    number: int  # 1-based
+    start: np.ndarray
+    goal: np.ndarray
+    steps: list[Step]
+    returned: dict[str, Any]
+    steps_per_episode: int
+
+    @property
+    def where(self) -> str:
+        return f"episode {self.number}" if self.number > 1 else "the episode"
+
+    def expected_length(self) -> int:
+        """Steps until terminated or truncated, or steps_per_episode, whichever comes first."""
+        for k, step in enumerate(self.steps):
+            if step.terminated or step.truncated:
+                return min(k + 1, self.steps_per_episode)
+        return self.steps_per_episode
+
+
+def parse_calls(data: dict[str, Any], args: dict[str, Any]) -> list[Call]:
+    calls: list[Call] = []
+    events: list[list[dict[str, Any]]] = []
+    for event in data["timeline"]:
+        if event["event"] == "call":
+            events.append([])
+        else:
+            events[-1].append(event)
+    for number_, (call_events, returned) in enumerate(
+            zip(events, data["returned"], strict=True), start=1):
+        resets = [k for k, event in enumerate(call_events) if event["event"] == "reset"]
+        if len(resets) != 1 or any(event["event"] == "step" for event in call_events[:resets[0]]):
+            raise CheckFailed(f"run_episode call {number_} called env.reset() {len(resets)} "
+                              "times; it should reset once, before its first step")
+        reset = call_events[resets[0]]
+        state = np.array(reset["state"])
+        steps: list[Step] = []
+        pending: list[dict[str, Any]] = []
+        for event in call_events[resets[0] + 1:]:
+            if event["event"] == "forward":
+                pending.append(event)
+            elif event["event"] == "step":
+                after = np.array(event["state"])
+                steps.append(Step(event["action"], state, after, event["reward"],
+                                  event["terminated"], event["truncated"], event["success"],
+                                  pending))
+                state, pending = after, []
+        calls.append(Call(number_, np.array(reset["state"]), np.array(reset["goal"]), steps,
+                          returned, args["steps_per_episode"]))
+    return calls
+
+
+def unpack_return(call: Call) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, Any]]:
+    items = sequence(call.returned, "run_episode's return value (episode_experience, "
+                                    "episodic_return, succeeded)", 3)
+    return items[0], items[1], items[2]
+
+
+def q_values(args: dict[str, Any], state: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    # The network sees float32 inputs; the check uses the same rounding.
+    x = np.concatenate([state, goal]).astype(np.float32).astype(np.float64)
+    return np.array(args["weights"]) @ x + np.array(args["bias"])
+
+
+# --- the properties -----------------------------------------------------------------------------
+
+def check_greedy(call: Call, args: dict[str, Any]) -> None:
+    for k, step in enumerate(call.steps):
+        q = q_values(args, step.state_before, call.goal)
+        best = q.max()
+        allowed = np.flatnonzero(q >= best - 1e-4 * (1.0 + abs(best)))  # ties within rounding
+        action = integer(step.action, f"the action of step {k + 1}")
+        if action not in allowed:
+            raise CheckFailed(
+                f"{call.where}, step {k + 1}: the env was given action {action}, but the greedy "
+                f"action for concat(state, goal) is {int(allowed[0])} (Q-values "
+                f"{np.round(q, 3).tolist()})")
+
+
+def check_network_input(call: Call, args: dict[str, Any]) -> None:
+    dim = len(call.goal)
+    for k, step in enumerate(call.steps):
+        if len(step.forwards) != 1:
+            raise CheckFailed(f"{call.where}, step {k + 1}: q_net was called {len(step.forwards)} "
+                              "times before env.step; call it once per step")
+        forward = step.forwards[0]
+        tensor = forward["input"]
+        if tensor.get("kind") != "array" or not tensor["type"].startswith("torch"):
+            raise CheckFailed(f"step {k + 1}: q_net was given {show(tensor)}, not a torch tensor")
+        if tensor["dtype"] != "float32" or tensor["shape"] != [1, 2 * dim]:
+            raise CheckFailed(f"step {k + 1}: q_net was given a tensor of dtype {tensor['dtype']} "
+                              f"and shape {tuple(tensor['shape'])}; expected float32 of shape "
+                              f"(1, {2 * dim}): one row concat(state, goal)")
+        expected = np.concatenate([step.state_before, call.goal]).astype(np.float32)
+        if not np.allclose(tensor["values"], expected, rtol=1e-6, atol=1e-6):
+            raise CheckFailed(f"step {k + 1}: q_net's input is not concat(state, goal) of the "
+                              "current state")
+        if forward["grad_enabled"]:
+            raise CheckFailed(f"step {k + 1}: q_net was called with gradient tracking on; "
+                              "choose the action under torch.no_grad()")
+
+
+def check_integer_actions(call: Call, args: dict[str, Any]) -> None:
+    for k, step in enumerate(call.steps):
+        action = step.action
+        if action.get("kind") != "int":
+            raise CheckFailed(f"step {k + 1}: env.step was given {show(action)}; give it a "
+                              "Python int (e.g. int(tensor.item()))")
+
+
+def check_length(call: Call, args: dict[str, Any]) -> None:
+    expected = call.expected_length()
+    taken = len(call.steps)
+    if taken < expected:
+        raise CheckFailed(f"{call.where}: stopped after {taken} steps, but it had not ended "
+                          f"(steps_per_episode = {call.steps_per_episode})")
+    if taken > expected:
+        last = call.steps[expected - 1]
+        why = ("terminated" if last.terminated else "truncated" if last.truncated
+               else "reached steps_per_episode")
+        raise CheckFailed(f"{call.where}: {why} at step {expected}, but env.step was called "
+                          f"{taken} times")
+    experience, _, _ = unpack_return(call)
+    if experience.get("kind") == "sequence" and experience["length"] != taken:
+        raise CheckFailed(f"{call.where}: {taken} steps were taken but episode_experience holds "
+                          f"{experience['length']} transitions")
+
+
+def check_transitions(call: Call, args: dict[str, Any]) -> None:
+    experience_value, episodic_return, _ = unpack_return(call)
+    experience = sequence(experience_value, "episode_experience")
+    if len(experience) != len(call.steps):
+        raise CheckFailed(f"{call.where}: {len(call.steps)} steps were taken but "
+                          f"episode_experience holds {len(experience)} transitions")
+    dim = len(call.goal)
+    for k, (item, step) in enumerate(zip(experience, call.steps, strict=True)):
+        what = f"{call.where}, transition {k}"
+        parts = sequence(item, f"{what} (state, action, reward, next_state, goal)", 5)
+        expected = {
+            "state": step.state_before, "next_state": step.state_after, "goal": call.goal,
+        }
+        for name, position in (("state", 0), ("next_state", 3), ("goal", 4)):
+            got = vector(parts[position], f"{what}: {name}", dim)
+            want = expected[name].astype(np.float32).astype(np.float64)
+            if not np.allclose(got, want, rtol=1e-6, atol=1e-7):
+                raise CheckFailed(f"{what}: {name} is {np.round(got, 4).tolist()}, but the env's "
+                                  f"{name} was {np.round(want, 4).tolist()}")
+        action = integer(parts[1], f"{what}: action")
+        given = integer(step.action, f"{what}: the action given to the env")
+        if action != given:
+            raise CheckFailed(f"{what}: the action stored is {action}, but env.step got {given}")
+        reward = finite(number(parts[2], f"{what}: reward"), f"{what}: reward")
+        if not math.isclose(reward, step.reward, rel_tol=1e-6, abs_tol=1e-7):
+            raise CheckFailed(f"{what}: the reward stored is {reward}, the env gave {step.reward}")
+    total = finite(number(episodic_return, "episodic_return"), "episodic_return")
+    expected_total = sum(step.reward for step in call.steps)
+    if not math.isclose(total, expected_total, rel_tol=1e-5, abs_tol=1e-5):
+        raise CheckFailed(f"{call.where}: episodic_return is {total}, but the rewards sum to "
+                          f"{expected_total:.6g}")
+
+
+def check_float32(call: Call, args: dict[str, Any]) -> None:
+    experience_value, _, _ = unpack_return(call)
+    for k, item in enumerate(sequence(experience_value, "episode_experience")):
+        parts = sequence(item, f"transition {k}", 5)
+        for name, position in (("state", 0), ("next_state", 3), ("goal", 4)):
+            value = parts[position]
+            if value.get("type") != "numpy.ndarray" or value.get("dtype") != "float32":
+                raise CheckFailed(f"{call.where}, transition {k}: {name} is {show(value)}; "
+                                  "it should be a NumPy float32 array")
+
+
+def check_success(call: Call, args: dict[str, Any]) -> None:
+    _, _, succeeded = unpack_return(call)
+    taken = call.steps[:call.expected_length()]
+    expected = any(step.success for step in taken)
+    if succeeded.get("kind") not in ("bool", "int"):
+        raise CheckFailed(f"succeeded should be a bool, got {show(succeeded)}")
+    if bool(succeeded["value"]) != expected:
+        hits = [k + 1 for k, step in enumerate(taken) if step.success]
+        detail = f"the goal was reached at step(s) {hits}" if hits else "the goal was never reached"
+        raise CheckFailed(f"{call.where}: succeeded is {succeeded['value']}, but {detail} of "
+                          f"{len(taken)}; succeeded means reached at any step")
+
+
+def check_new_episode(call: Call, args: dict[str, Any]) -> None:
+    experience_value, _, _ = unpack_return(call)
+    experience = sequence(experience_value, "episode_experience")
+    if experience:
+        first = vector(sequence(experience[0], "transition 0", 5)[0], "the first state",
+                       len(call.start))
+        if not np.allclose(first, call.start.astype(np.float32), rtol=1e-6, atol=1e-7):
+            raise CheckFailed(f"{call.where}: the first state is not the state env.reset() "
+                              "returned for this episode")
+
+
+def check_types(call: Call, args: dict[str, Any]) -> None:
+    experience, episodic_return, succeeded = unpack_return(call)
+    if experience.get("type") != "builtins.list":
+        raise CheckFailed(f"episode_experience should be a list, got {show(experience)}")
+    if episodic_return.get("kind") != "float":
+        raise CheckFailed(f"episodic_return should be a float, got {show(episodic_return)}")
+    finite(episodic_return["value"], "episodic_return")
+    if succeeded.get("kind") != "bool":
+        raise CheckFailed(f"succeeded should be a bool, got {show(succeeded)}")
+
+
+ASPECTS = {
+    "greedy": check_greedy, "network_input": check_network_input,
+    "integer_actions": check_integer_actions, "length": check_length,
+    "transitions": check_transitions, "float32": check_float32, "success": check_success,
+    "new_episode": check_new_episode, "types": check_types,
+}
+ALL_ASPECTS = ("length", "greedy", "network_input", "integer_actions", "transitions", "float32",
+               "success", "types")
+
+
+def make_check(probes: list[Probe], aspects: tuple[str, ...]):
+    def check(data: dict[str, Any]) -> str:
+        steps = 0
+        for probe in probes:
+            for call in parse_calls(data[probe.id], probe.args):
+                steps += len(call.steps)
+                for aspect in aspects:
+                    ASPECTS[aspect](call, probe.args)
+        return f"{len(probes)} run(s), {steps} steps checked"
+
+    return check
+
+
+# --- the tests ----------------------------------------------------------------------------------
+
+def build() -> tuple[list[Group], list[GradedTest]]:
+    rng = np.random.default_rng(2021)
+    public = {
+        "greedy": scripted_probe("episode/greedy", rng, 3, 5, 8),
+        "terminated": scripted_probe("episode/terminated", rng, 2, 4, 10, terminate_at=3,
+                                     success_at=(3,)),
+        "truncated": scripted_probe("episode/truncated", rng, 2, 4, 10, truncate_at=4),
+        "step_limit": scripted_probe("episode/step_limit", rng, 2, 3, 6),
+        "success_middle": scripted_probe("episode/success_middle", rng, 2, 4, 5, success_at=(2,)),
+        "success_last": scripted_probe("episode/success_last", rng, 2, 4, 5, success_at=(5,)),
+        "no_success": scripted_probe("episode/no_success", rng, 2, 4, 5),
+        "two_calls": scripted_probe("episode/two_calls", rng, 2, 3, 3, calls=2, truncate_at=3),
+        "float32_env": scripted_probe("episode/float32_env", rng, 3, 4, 4, obs_dtype="float32"),
+    }
+    bit_flip = [bit_flip_probe(f"episode/bit_flip_{bits}", rng, bits) for bits in (8, 5, 12)]
+    public_group = Group("run_episode", (*public.values(), *bit_flip), TIME_LIMIT_S)
+
+    randomised = []
+    for i in range(10):
+        steps = int(rng.integers(1, 16))
+        end = int(rng.integers(1, steps + 1))
+        kind = rng.choice(["terminate_at", "truncate_at", "none"])
+        options: dict[str, Any] = {} if kind == "none" else {str(kind): end}
+        hits = tuple(int(s) for s in np.flatnonzero(rng.random(steps + 3) < 0.2) + 1)
+        randomised.append(scripted_probe(
+            f"episode/random_{i}", rng, int(rng.integers(1, 9)), int(rng.integers(2, 8)), steps,
+            success_at=hits, obs_dtype=str(rng.choice(["float64", "float32"])), **options))
+    hidden = {
+        "one_step": scripted_probe("episode/one_step", rng, 3, 4, 1),
+        "terminated_at_first": scripted_probe("episode/terminated_at_first", rng, 2, 3, 10,
+                                              terminate_at=1, success_at=(1,)),
+        "success_as_truncated": scripted_probe("episode/success_as_truncated", rng, 2, 4, 10,
+                                               truncate_at=6, success_at=(6,)),
+        "success_first_only": scripted_probe("episode/success_first_only", rng, 3, 4, 8,
+                                             success_at=(1,)),
+    }
+    hidden_group = Group("run_episode_hidden", (*randomised, *hidden.values()), TIME_LIMIT_S)
+
+    def test(name: str, description: str, group: Group, chosen: list[Probe],
+             *aspects: str) -> GradedTest:
+        return GradedTest(f"run_episode.{name}", description, group.name,
+                          tuple(probe.id for probe in chosen), make_check(chosen, aspects))
+
+    every_public = [*public.values(), *bit_flip]
+    tests = [
+        test("greedy_action", "the env gets the greedy action: argmax of q_net over "
+             "concat(state, goal)", public_group, every_public, "greedy"),
+        test("network_input", "q_net gets one float32 row concat(state, goal) per step, without "
+             "gradient tracking", public_group, [public["greedy"], public["terminated"]],
+             "network_input"),
+        test("integer_actions", "env.step gets a Python int", public_group, [public["greedy"]],
+             "integer_actions"),
+        test("transitions", "episode_experience holds (state, action, reward, next_state, goal) "
+             "of every step; episodic_return is the sum of the rewards", public_group,
+             [public["greedy"], public["terminated"], public["truncated"]], "transitions"),
+        test("float32", "states, next_states and goals are NumPy float32 arrays, whatever the "
+             "env returns", public_group, [public["greedy"], public["truncated"]], "float32"),
+        test("stops_when_terminated", "the episode ends at the step that returns terminated",
+             public_group, [public["terminated"]], "length"),
+        test("stops_when_truncated", "the episode ends at the step that returns truncated",
+             public_group, [public["truncated"]], "length"),
+        test("stops_after_steps_per_episode", "at most steps_per_episode steps are taken",
+             public_group, [public["step_limit"]], "length"),
+        test("success_at_any_step", "succeeded is True when the goal was reached at any step "
+             "(first, middle or last), False otherwise", public_group,
+             [public["success_middle"], public["success_last"], public["no_success"],
+              public["terminated"]], "success"),
+        test("new_episode_each_call", "each call resets the env and starts a new episode",
+             public_group, [public["two_calls"]], "length", "new_episode"),
+        test("bit_flip", "on the bit-flip env: greedy actions, transitions, length and success",
+             public_group, bit_flip, "greedy", "length", "transitions", "success"),
+        test("random_episodes", "random episodes: 1 to 8 dimensions, 2 to 7 actions, 1 to 15 "
+             "steps, ending by termination, truncation or the step limit", hidden_group,
+             randomised, *ALL_ASPECTS),
+        test("length_one", "episodes of one step: steps_per_episode = 1, and termination at "
+             "the first step", hidden_group,
+             [hidden["one_step"], hidden["terminated_at_first"]], *ALL_ASPECTS),
+        test("success_edge_cases", "success on the step that truncates, and success only at the "
+             "first step of a longer episode", hidden_group,
+             [hidden["success_as_truncated"], hidden["success_first_only"]], "length", "success"),
+        test("return_types", "run_episode returns (list, float, bool) with a finite return",
+             hidden_group, [*randomised, *hidden.values()], "types"),
+    ]
+    return [public_group, hidden_group], tests

@@ -1,0 +1,397 @@
+"""Graded tests of ``update_replay_buffer``: what each HER strategy adds to the replay buffer.
+
+Episodes are built here and handed to the student's function with a recording buffer (see
+``probe.probe_relabel``); every stored transition is matched back to its episode step by its state,
+action and next_state, and its goal to the step whose next_state it is. States are distinct and
+the original goal is none of them, so each match is unique.
+
+What a correct solution does, for each transition t of an episode of T steps:
+  * store it once as it happened (goal and reward unchanged);
+  * final: 1 copy with goal = the next_state of the last transition;
+  * future: num_relabeled copies, goal = the next_state of a step drawn uniformly from t..T-1;
+  * random: num_relabeled copies, goal = the next_state of a step drawn uniformly from 0..T-1;
+  * every copy's reward is env_reward_function(next_state, new goal), and every stored array is
+    new (no view of the episode, no array stored twice); the episode is left unchanged.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from course.graded_tests import CheckFailed, GradedTest, Group, Probe, Skipped
+from course.graded_tests.values import finite, integer, number, vector
+
+STRATEGIES = ("final", "future", "random")
+TIME_LIMIT_S = 60.0
+REFERENCE_ROOT = Path(__file__).resolve().parents[2]
+
+
+# --- episodes ------------------------------------------------------------------------------------
+
+def _float32_list(array: np.ndarray) -> list:
+    """Values exactly representable in float32, so the child's float32 arrays hold them exactly."""
+    return np.asarray(array, dtype=np.float32).astype(np.float64).tolist()
+
+
+def distance_episode(rng: np.random.Generator, num_steps: int, state_dim: int) -> dict[str, Any]:
+    """Random distinct states and a goal far from all of them."""
+    return {
+        "states": _float32_list(rng.normal(size=(num_steps + 1, state_dim))),
+        "actions": rng.integers(0, 6, size=num_steps).tolist(),
+        "rewards": _float32_list(-rng.uniform(0.5, 3.0, size=num_steps)),
+        "goal": _float32_list(rng.normal(size=state_dim) + 20.0),
+        "reward": "distance",
+    }
+
+
+def bit_flip_episode(rng: np.random.Generator, num_steps: int, num_bits: int) -> dict[str, Any]:
+    """An episode flipping distinct bits (so every state differs), with a goal never reached."""
+    flips = rng.permutation(num_bits)[:num_steps]
+    states = [rng.integers(0, 2, size=num_bits).astype(float)]
+    for bit in flips:
+        state = states[-1].copy()
+        state[bit] = 1.0 - state[bit]
+        states.append(state)
+    seen = {tuple(state) for state in states}
+    goal = rng.integers(0, 2, size=num_bits).astype(float)
+    while tuple(goal) in seen:
+        goal = rng.integers(0, 2, size=num_bits).astype(float)
+    return {"states": _float32_list(np.array(states)), "actions": flips.tolist(),
+            "rewards": [-1.0] * num_steps, "goal": _float32_list(goal), "reward": "bit_flip"}
+
+
+def sawyer_episode(rng: np.random.Generator, num_steps: int) -> dict[str, Any]:
+    """Hand positions in the Sawyer env's xy box and a goal in it."""
+    low, high = np.array([-0.2, 0.55]), np.array([0.2, 0.75])
+    states = rng.uniform(low, high, size=(num_steps + 1, 2))
+    goal = rng.uniform(low, high)
+    rewards = -np.linalg.norm(states[1:] - goal, axis=1)
+    return {"states": _float32_list(states), "actions": rng.integers(0, 4, size=num_steps).tolist(),
+            "rewards": _float32_list(rewards), "goal": _float32_list(goal), "reward": "sawyer"}
+
+
+def relabel_probe(probe_id: str, episode: dict[str, Any], her_type: str, num_relabeled: int, *,
+                  as_enum: bool = True, check_alias: bool = False, seed: int = 0) -> Probe:
+    args = {**episode, "her_type": her_type, "num_relabeled": num_relabeled, "as_enum": as_enum,
+            "check_alias": check_alias}
+    return Probe(probe_id, "relabel", args, seed)
+
+
+# --- reading what was stored ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Stored:
+    """One transition the student added, matched to its episode step."""
+
+    number: int  # 1-based position among the adds, for messages
+    t: int  # the episode step whose state, action and next_state it holds
+    original: bool  # its goal is the episode's goal
+    goal_index: int | None  # the step whose next_state is its goal, or None
+    goal: np.ndarray
+    next_state: np.ndarray
+    reward: float
+
+
+def _key(array: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(x) for x in array)
+
+
+def parse(data: dict[str, Any], args: dict[str, Any]) -> list[Stored]:
+    states = np.array(args["states"], dtype=np.float64)
+    goal = np.array(args["goal"], dtype=np.float64)
+    num_steps, dim = len(args["actions"]), states.shape[1]
+    step_of = {(_key(states[t]), _key(states[t + 1])): t for t in range(num_steps)}
+    next_state_of = {_key(states[t + 1]): t for t in range(num_steps)}
+    stored = []
+    for number_, add in enumerate(data["adds"], start=1):
+        what = f"replay_buffer.add call {number_}"
+        observation = vector(add["obs"], f"{what}: observation", 2 * dim)
+        next_observation = vector(add["next_obs"], f"{what}: next_observation", 2 * dim)
+        action = integer(add["action"], f"{what}: action")
+        reward = number(add["reward"], f"{what}: reward")
+        state, new_goal = observation[:dim], observation[dim:]
+        next_state, next_goal = next_observation[:dim], next_observation[dim:]
+        t = step_of.get((_key(state), _key(next_state)))
+        if t is None or int(args["actions"][t]) != action:
+            raise CheckFailed(
+                f"{what}: its (state, action, next_state) is not a transition of the episode; "
+                "observations must be concat(state, goal) and concat(next_state, goal)")
+        if not np.array_equal(new_goal, next_goal):
+            raise CheckFailed(f"{what}: observation and next_observation carry different goals "
+                              f"({new_goal.tolist()} and {next_goal.tolist()})")
+        stored.append(Stored(number_, t, bool(np.array_equal(new_goal, goal)),
+                             next_state_of.get(_key(new_goal)), new_goal, next_state, reward))
+    return stored
+
+
+@functools.cache
+def _reference_env(kind: str, state_dim: int) -> Any:
+    """The reference environment whose compute_reward is the expected relabeled reward."""
+    if str(REFERENCE_ROOT) not in sys.path:
+        sys.path.insert(0, str(REFERENCE_ROOT))
+    if kind == "bit_flip":
+        from bit_flip_env import BitFlipEnv
+
+        return BitFlipEnv(num_bits=state_dim)
+    try:
+        from sawyer_action_discretize import make_sawyer_reach_discrete
+    except ImportError as error:
+        raise Skipped(f"the Sawyer environment is not available on this grader: {error}") from None
+    return make_sawyer_reach_discrete()
+
+
+def expected_reward(kind: str, achieved: np.ndarray, desired: np.ndarray) -> float:
+    if kind == "distance":
+        return float(-np.abs(achieved - desired).sum())
+    env = _reference_env(kind, len(achieved))
+    return float(env.compute_reward(achieved.astype(np.float32), desired.astype(np.float32), None))
+
+
+# --- the properties -----------------------------------------------------------------------------
+
+def allowed_goal_steps(her_type: str, t: int, num_steps: int) -> range:
+    if her_type == "final":
+        return range(num_steps - 1, num_steps)
+    if her_type == "future":
+        return range(t, num_steps)
+    return range(num_steps)
+
+
+def check_copies(stored: list[Stored], args: dict[str, Any]) -> None:
+    her_type, num_steps = args["her_type"], len(args["actions"])
+    expected = {"no_hindsight": 0, "final": 1}.get(her_type, args["num_relabeled"])
+    copies = Counter(item.t for item in stored if not item.original)
+    for t in range(num_steps):
+        if copies[t] != expected:
+            raise CheckFailed(
+                f"her_type '{her_type}', num_relabeled={args['num_relabeled']}, episode of "
+                f"{num_steps} steps: transition {t} has {copies[t]} relabeled copies, expected "
+                f"{expected}")
+
+
+def require_copies(stored: list[Stored], args: dict[str, Any]) -> None:
+    """No vacuous pass: a check of relabeled copies needs copies of every transition."""
+    if args["her_type"] == "no_hindsight":
+        return
+    having = {item.t for item in stored if not item.original}
+    for t in range(len(args["actions"])):
+        if t not in having:
+            raise CheckFailed(f"her_type '{args['her_type']}': transition {t} has no relabeled "
+                              "copy (a copy whose goal differs from the episode's goal)")
+
+
+def check_goals(stored: list[Stored], args: dict[str, Any]) -> None:
+    her_type, num_steps = args["her_type"], len(args["actions"])
+    require_copies(stored, args)
+    for item in stored:
+        if item.original:
+            continue
+        if item.goal_index is None:
+            raise CheckFailed(
+                f"her_type '{her_type}': add call {item.number} (transition {item.t}) has goal "
+                f"{np.round(item.goal, 4).tolist()}, which is the next_state of no transition "
+                "of the episode (a relabeled goal is the next_state of a transition)")
+        allowed = allowed_goal_steps(her_type, item.t, num_steps)
+        if item.goal_index not in allowed:
+            raise CheckFailed(
+                f"her_type '{her_type}', episode of {num_steps} steps: transition {item.t} was "
+                f"relabeled with the next_state of transition {item.goal_index}; allowed: "
+                f"{allowed.start}..{allowed.stop - 1}")
+
+
+def check_rewards(stored: list[Stored], args: dict[str, Any]) -> None:
+    require_copies(stored, args)
+    for item in stored:
+        if item.original:
+            continue
+        reward = finite(item.reward, f"the reward of add call {item.number}")
+        expected = expected_reward(args["reward"], item.next_state, item.goal)
+        if not np.isclose(reward, expected, rtol=1e-5, atol=1e-6):
+            raise CheckFailed(
+                f"her_type '{args['her_type']}': add call {item.number} (transition {item.t}) "
+                f"stores reward {reward:.6g}, but env_reward_function(next_state, new_goal) "
+                f"is {expected:.6g}")
+
+
+def check_originals(stored: list[Stored], args: dict[str, Any], data: dict[str, Any]) -> None:
+    if not data["episode_unchanged"]:
+        raise CheckFailed("update_replay_buffer changed episode_experience (an array of it was "
+                          "written to, or the list itself changed); copy before modifying")
+    originals = Counter(item.t for item in stored if item.original)
+    for t in range(len(args["actions"])):
+        if originals[t] != 1:
+            raise CheckFailed(f"transition {t} is stored {originals[t]} times with its original "
+                              "goal, expected once")
+    for item in stored:
+        if item.original and not np.isclose(item.reward, args["rewards"][item.t], rtol=1e-6):
+            raise CheckFailed(f"transition {item.t} stored with its original goal has reward "
+                              f"{item.reward}, not its reward {args['rewards'][item.t]}")
+
+
+def check_alias(data: dict[str, Any]) -> None:
+    flags = data["alias"]
+    for number_, (episode, other) in enumerate(
+            zip(flags["with_episode"], flags["with_stored"], strict=True), start=1):
+        if episode:
+            raise CheckFailed(f"add call {number_} stores a view of an array of the episode; "
+                              "store new arrays (np.concatenate makes one)")
+        if other:
+            raise CheckFailed(f"add call {number_} stores an array that shares memory with "
+                              "another stored array; make a new array for every add")
+
+
+def check_coverage(stored: list[Stored], args: dict[str, Any]) -> None:
+    """Every allowed goal step is drawn, each about equally often (loose bounds: +-30%)."""
+    her_type, num_steps = args["her_type"], len(args["actions"])
+    require_copies(stored, args)
+    drawn = {t: Counter() for t in range(num_steps)}
+    for item in stored:
+        if not item.original:
+            drawn[item.t][item.goal_index] += 1
+    for t, counts in drawn.items():
+        allowed = allowed_goal_steps(her_type, t, num_steps)
+        outside = sorted(set(counts) - set(allowed), key=str)
+        if outside:
+            raise CheckFailed(f"her_type '{her_type}': transition {t} drew goals from steps "
+                              f"{outside}; allowed {allowed.start}..{allowed.stop - 1}")
+        expected = sum(counts.values()) / len(allowed)
+        for index in allowed:
+            if abs(counts[index] - expected) > 0.3 * expected:
+                seen = ", ".join(f"{i}: {counts[i]}" for i in allowed)
+                raise CheckFailed(
+                    f"her_type '{her_type}': over {sum(counts.values())} draws for transition "
+                    f"{t}, the goal steps should each come up about {expected:.0f} times "
+                    f"(uniform over {allowed.start}..{allowed.stop - 1}); got {{{seen}}}")
+
+
+ASPECTS = {
+    "copies": lambda stored, args, data: check_copies(stored, args),
+    "goal": lambda stored, args, data: check_goals(stored, args),
+    "reward": lambda stored, args, data: check_rewards(stored, args),
+    "originals": check_originals,
+    "alias": lambda stored, args, data: check_alias(data),
+    "coverage": lambda stored, args, data: check_coverage(stored, args),
+}
+
+
+def make_check(probes: dict[str, Probe], aspects: tuple[str, ...]):
+    """A check that parses each probe's adds and tests the given aspects on all of them."""
+
+    def check(data: dict[str, Any]) -> str:
+        adds = 0
+        for probe_id, probe in probes.items():
+            stored = parse(data[probe_id], probe.args)
+            adds += len(stored)
+            for aspect in aspects:
+                ASPECTS[aspect](stored, probe.args, data[probe_id])
+        return f"{len(probes)} episode(s), {adds} stored transitions checked"
+
+    return check
+
+
+# --- the tests ----------------------------------------------------------------------------------
+
+def _strategy(her_type: str, rng: np.random.Generator) -> tuple[Group, list[GradedTest]]:
+    basic = relabel_probe(f"{her_type}/basic", distance_episode(rng, 6, 3), her_type, 4,
+                          check_alias=True, seed=1)
+    seven = relabel_probe(f"{her_type}/num_relabeled=7", distance_episode(rng, 5, 3), her_type, 7,
+                          as_enum=False, seed=2)
+    one = relabel_probe(f"{her_type}/one_step", distance_episode(rng, 1, 4), her_type, 3, seed=3)
+    randomised = [
+        relabel_probe(f"{her_type}/random_{i}",
+                      distance_episode(rng, int(rng.integers(1, 13)), int(rng.integers(1, 8))),
+                      her_type, int(rng.integers(1, 7)), as_enum=bool(i % 2), seed=10 + i)
+        for i in range(8)
+    ]
+    probes = [basic, seven, one, *randomised]
+    draws = {}
+    if her_type != "final":
+        draws = {
+            "public": relabel_probe(f"{her_type}/draws", distance_episode(rng, 5, 2), her_type,
+                                    1000, seed=4),
+            "hidden": relabel_probe(f"{her_type}/many_draws", distance_episode(rng, 8, 2),
+                                    her_type, 1600, seed=5),
+        }
+        probes.extend(draws.values())
+    group = Group(f"relabel_{her_type}", tuple(probes), TIME_LIMIT_S)
+
+    def test(name: str, description: str, chosen: list[Probe], *aspects: str) -> GradedTest:
+        by_id = {probe.id: probe for probe in chosen}
+        return GradedTest(f"{her_type}.{name}", description, group.name, tuple(by_id),
+                          make_check(by_id, aspects))
+
+    count = "exactly one relabeled copy" if her_type == "final" else "num_relabeled copies"
+    goal_rule = {
+        "final": "the next_state of the episode's last transition",
+        "future": "the next_state of a transition t' with t <= t' <= T - 1",
+        "random": "the next_state of a transition of the episode (0 <= t' <= T - 1)",
+    }[her_type]
+    tests = [
+        test("copies", f"her_type '{her_type}' adds {count} of each transition",
+             [basic, seven], "copies"),
+        test("goal", f"her_type '{her_type}': the relabeled goal is {goal_rule}", [basic],
+             "goal"),
+        test("reward", f"her_type '{her_type}': the relabeled reward is "
+             "env_reward_function(next_state, new_goal)", [basic, seven], "reward"),
+        test("originals", f"her_type '{her_type}': every transition is also stored once as it "
+             "happened, and the episode is left unchanged", [basic, seven], "originals"),
+        test("no_aliasing", f"her_type '{her_type}': no stored array is a view of the episode or "
+             "of another stored array", [basic], "alias"),
+    ]
+    if draws:
+        tests.append(test("coverage", f"her_type '{her_type}': over 1000 draws per transition "
+                          "the goal steps cover the allowed range uniformly", [draws["public"]],
+                          "coverage"))
+        tests.append(test("many_draws", f"her_type '{her_type}': range and uniform coverage "
+                          "over 1600 draws per transition of an 8-step episode",
+                          [draws["hidden"]], "coverage"))
+    tests.append(test("random_episodes", f"her_type '{her_type}' on random episodes of 1 to 12 "
+                      "steps and 1 to 7 dimensions, num_relabeled 1 to 6", randomised,
+                      "copies", "goal", "reward", "originals"))
+    tests.append(test("length_one", f"her_type '{her_type}' on an episode of one step: the "
+                      "goal is its own next_state", [one], "copies", "goal", "reward",
+                      "originals"))
+    return group, tests
+
+
+def build() -> tuple[list[Group], list[GradedTest]]:
+    rng = np.random.default_rng(330)
+    groups, tests = [], []
+    for her_type in STRATEGIES:
+        group, strategy_tests = _strategy(her_type, rng)
+        groups.append(group)
+        tests.extend(strategy_tests)
+
+    bit_flip = {her_type: relabel_probe(f"bit_flip/{her_type}", bit_flip_episode(rng, 5, 6),
+                                        her_type, 4, seed=20) for her_type in STRATEGIES}
+    sawyer = {her_type: relabel_probe(f"sawyer/{her_type}", sawyer_episode(rng, 8), her_type, 4,
+                                      seed=21) for her_type in STRATEGIES}
+    plain = relabel_probe("no_hindsight/basic", distance_episode(rng, 6, 3), "no_hindsight", 4,
+                          check_alias=True)
+    envs = Group("relabel_envs", (*bit_flip.values(), *sawyer.values(), plain), TIME_LIMIT_S)
+    groups.append(envs)
+
+    def probes_of(chosen: dict[str, Probe]) -> tuple[str, ...]:
+        return tuple(probe.id for probe in chosen.values())
+
+    tests.extend([
+        GradedTest("relabel.bit_flip_reward", "final, future and random on bit-flip episodes: "
+                   "relabeled rewards come from BitFlipEnv.compute_reward", envs.name,
+                   probes_of(bit_flip), make_check({p.id: p for p in bit_flip.values()},
+                                                   ("copies", "goal", "reward"))),
+        GradedTest("relabel.sawyer_reward", "final, future and random on Sawyer reach episodes: "
+                   "relabeled rewards come from the Sawyer env's compute_reward", envs.name,
+                   probes_of(sawyer), make_check({p.id: p for p in sawyer.values()},
+                                                 ("copies", "goal", "reward"))),
+        GradedTest("no_hindsight.unchanged", "no_hindsight stores each transition once, as it "
+                   "happened (given code)", envs.name, (plain.id,),
+                   make_check({plain.id: plain}, ("copies", "originals", "alias"))),
+    ])
+    return groups, tests

@@ -1,0 +1,106 @@
+"""Build the student handout from the solved repository.
+
+    python -m course.make_handout [--out dist]
+
+Writes ``dist/handout/`` and ``dist/handout.zip`` (whose files sit under ``handout/``): every file
+of the assignment (``project_files``) with each solution region replaced by its TODO prompt and a
+``raise NotImplementedError`` (``markers``), and instructor-only Markdown left out. Every file is
+transformed in memory first, so a marker error stops the build with ``file:line: message`` and
+exit status 1 before anything is written; the result is then written to a temporary folder and
+moved into place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+from course.markers import MarkerErrors, handout_text
+from course.project_files import project_files
+
+REPO = Path(__file__).resolve().parent.parent
+ZIP_TIME = (2020, 1, 1, 0, 0, 0)  # a fixed timestamp, so the same sources give the same zip
+TEXT_SUFFIXES = (".py", ".md")
+
+
+def handout_files(root: Path = REPO) -> dict[str, tuple[bytes, int]]:
+    """Relative path -> (content, file mode) of every handout file; raises ``MarkerErrors``."""
+    files: dict[str, tuple[bytes, int]] = {}
+    errors = []
+    for name in project_files(root):
+        path = root / name
+        data = path.read_bytes()
+        if name.endswith(TEXT_SUFFIXES):
+            try:
+                # newline="" semantics: decoding bytes keeps "\r\n", so unchanged lines stay
+                # byte for byte what they were.
+                data = handout_text(data.decode("utf-8"), name).encode("utf-8")
+            except MarkerErrors as problem:
+                errors.extend(problem.errors)
+                continue
+        files[name] = (data, path.stat().st_mode & 0o777)
+    if errors:
+        raise MarkerErrors(errors)
+    return files
+
+
+def write_folder(files: dict[str, tuple[bytes, int]], folder: Path) -> None:
+    for name, (data, mode) in files.items():
+        target = folder / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+        target.chmod(mode)
+
+
+def write_zip(files: dict[str, tuple[bytes, int]], zip_path: Path, prefix: str) -> None:
+    with zipfile.ZipFile(zip_path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name in sorted(files):
+            data, mode = files[name]
+            info = zipfile.ZipInfo(f"{prefix}/{name}" if prefix else name, date_time=ZIP_TIME)
+            info.external_attr = (0o100000 | mode) << 16  # a regular file with its permissions
+            info.compress_type = zipfile.ZIP_DEFLATED
+            archive.writestr(info, data)
+
+
+def build(out: Path, root: Path = REPO) -> tuple[Path, Path]:
+    """Write ``out/handout/`` and ``out/handout.zip``; returns their paths."""
+    files = handout_files(root)  # raises before anything is written
+    out.mkdir(parents=True, exist_ok=True)
+    folder, zip_path = out / "handout", out / "handout.zip"
+    with tempfile.TemporaryDirectory(dir=out, prefix=".handout-") as scratch:
+        new_folder, new_zip = Path(scratch) / "handout", Path(scratch) / "handout.zip"
+        write_folder(files, new_folder)
+        write_zip(files, new_zip, "handout")
+        if folder.exists():
+            shutil.rmtree(folder)
+        new_folder.rename(folder)
+        new_zip.replace(zip_path)
+    return folder, zip_path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m course.make_handout",
+                                     description="Build the student handout folder and zip.")
+    parser.add_argument("--out", type=Path, default=REPO / "dist",
+                        help="folder to write handout/ and handout.zip into")
+    parser.add_argument("--root", type=Path, default=REPO,
+                        help="the solved repository to build from")
+    args = parser.parse_args(argv)
+    try:
+        folder, zip_path = build(args.out, args.root)
+    except MarkerErrors as problem:
+        for error in problem.errors:
+            print(f"error: {error}", file=sys.stderr)
+        print("handout not written", file=sys.stderr)
+        return 1
+    print(f"wrote {folder}/ ({sum(1 for p in folder.rglob('*') if p.is_file())} files) "
+          f"and {zip_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

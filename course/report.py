@@ -1,0 +1,165 @@
+"""What a grading produces: Gradescope's results.json, the summary, the table, scores.csv.
+
+results.json follows Gradescope's autograder format: top-level ``score``, ``execution_time``,
+``output`` (the summary, notes, the diffs against the starter, what the code printed),
+``visibility`` and ``tests``, each test ``{name, score, max_score, output, visibility}``.
+The summary counts public (visible) and hidden tests apart and never says that every test passed
+while a hidden one failed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+PUBLIC = "visible"
+MAX_OUTPUT_CHARS = 60_000  # of the top-level output (Gradescope shows it on the results page)
+
+
+@dataclass
+class TestResult:
+    name: str
+    description: str
+    score: float
+    max_score: float
+    visibility: str
+    status: str  # "passed", "failed" or "skipped"
+    message: str
+
+    @property
+    def public(self) -> bool:
+        return self.visibility == PUBLIC
+
+    def output(self) -> str:
+        return f"{self.description}\n{self.status.upper()}: {self.message}"
+
+
+@dataclass
+class Grading:
+    tests: list[TestResult] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # about the submission: files chosen, missing
+    diffs: dict[str, str] = field(default_factory=dict)  # file name -> diff against the starter
+    code_output: list[str] = field(default_factory=list)  # what the student's code printed
+    seconds: float = 0.0
+
+    @property
+    def score(self) -> float:
+        return sum(test.score for test in self.tests)
+
+    @property
+    def max_score(self) -> float:
+        return sum(test.max_score for test in self.tests)
+
+    def counts(self, public: bool) -> tuple[int, int]:
+        """(passed, graded) among the public or the hidden tests; skipped ones do not count."""
+        chosen = [t for t in self.tests if t.public == public and t.status != "skipped"]
+        return sum(t.status == "passed" for t in chosen), len(chosen)
+
+
+def _points(x: float) -> str:
+    return f"{x:g}"
+
+
+def summary(grading: Grading) -> str:
+    lines = [f"Score: {_points(grading.score)} / {_points(grading.max_score)}"]
+    passed, total = grading.counts(public=True)
+    if total:
+        lines.append(f"All {total} public tests passed." if passed == total
+                     else f"Public tests: {passed} of {total} passed.")
+    passed, total = grading.counts(public=False)
+    if total:
+        lines.append(f"Hidden tests: {passed} of {total} passed.")
+    skipped = [t.name for t in grading.tests if t.status == "skipped"]
+    if skipped:
+        lines.append(f"Skipped on this grader (no points either way): {', '.join(skipped)}.")
+    return "\n".join(lines)
+
+
+def table(grading: Grading) -> str:
+    """One line per test, for the instructor's terminal."""
+    rows = []
+    for test in grading.tests:
+        where = "public" if test.public else "hidden"
+        line = (f"{test.status.upper():7} {_points(test.score):>3}/{_points(test.max_score):<3} "
+                f"{where}  {test.name}")
+        if test.status == "failed":
+            line += f"\n          {test.message.splitlines()[0][:160]}"
+        rows.append(line)
+    return "\n".join(rows)
+
+
+def top_level_output(grading: Grading) -> str:
+    parts = [summary(grading)]
+    if grading.notes:
+        parts.append("About your submission:\n" + "\n".join(f"- {n}" for n in grading.notes))
+    failed = [t for t in grading.tests if t.status == "failed" and t.public]
+    if failed:
+        parts.append("Public tests to look at (run `python -m pytest` in the handout to debug):\n"
+                     + "\n".join(f"- {t.name}: {t.message.splitlines()[0][:200]}"
+                                 for t in failed))
+    for name, diff in grading.diffs.items():
+        parts.append(f"What you changed in {name} (diff against the handout):\n"
+                     + (diff or "(no changes: this is the handout's starter)"))
+    parts.extend(grading.code_output)
+    text = "\n\n".join(parts)
+    if len(text) > MAX_OUTPUT_CHARS:
+        text = text[:MAX_OUTPUT_CHARS] + "\n... (output cut here)"
+    return text
+
+
+def results_json(grading: Grading) -> dict[str, Any]:
+    return {
+        "score": round(grading.score, 4),
+        "execution_time": round(grading.seconds, 1),
+        "output": top_level_output(grading),
+        "visibility": "visible",
+        "stdout_visibility": "hidden",
+        "tests": [
+            {"name": t.name, "score": t.score, "max_score": t.max_score, "output": t.output(),
+             "visibility": t.visibility}
+            for t in grading.tests
+        ],
+    }
+
+
+def internal_error_json(error: BaseException, seconds: float) -> dict[str, Any]:
+    """results.json for a grader failure: visible, and clearly not the student's fault."""
+    details = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    return {
+        "score": 0,
+        "execution_time": round(seconds, 1),
+        "output": "The autograder itself failed while grading this submission; this is not a "
+                  "verdict on your code. Please tell the course staff.\n\n"
+                  f"Grader error: {type(error).__name__}: {error}\n\n{details[-6000:]}",
+        "visibility": "visible",
+        "stdout_visibility": "hidden",
+        "tests": [],
+    }
+
+
+def write_json(results: dict[str, Any], path: Path) -> None:
+    """Write atomically, so a half-written results.json is never left behind."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, scratch = tempfile.mkstemp(dir=path.parent, prefix=".results-", suffix=".json")
+    with os.fdopen(handle, "w", encoding="utf-8") as out:
+        json.dump(results, out, indent=2)
+        out.write("\n")
+    os.replace(scratch, path)
+
+
+CSV_COLUMNS = ("student", "score", "max_score", "public_passed", "public_total", "hidden_passed",
+               "hidden_total", "problem")
+
+
+def write_scores_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="", encoding="utf-8") as out:
+        writer = csv.DictWriter(out, fieldnames=CSV_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)

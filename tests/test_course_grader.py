@@ -1,0 +1,167 @@
+"""Course tooling: the grader gives the reference full marks and the starter none, writes
+Gradescope's results.json, grades a folder of submissions, and the autograder zip works alone."""
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from course import grade, make_autograder, report
+from course.graded_tests import build_suite
+from course.markers import make_starter
+from course.submission import find_submission
+
+REPO = Path(__file__).resolve().parent.parent
+STUDENT_FILES = ("trainer.py", "run_episode.py")
+
+
+def write_submission(folder, files):
+    folder.mkdir(parents=True)
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    return folder
+
+
+def reference_files():
+    return {name: (REPO / name).read_text() for name in STUDENT_FILES}
+
+
+def starter_files():
+    return {name: make_starter(text, name) for name, text in reference_files().items()}
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory):
+    """The reference (through the command line, to its results.json) and the starter."""
+    folder = tmp_path_factory.mktemp("grades")
+    reference = write_submission(folder / "reference", reference_files())
+    starter = write_submission(folder / "starter", starter_files())
+    out = folder / "reference.json"
+    with ThreadPoolExecutor(2) as pool:
+        cli = pool.submit(grade.main, [str(reference), "--out", str(out), "--jobs", "1"])
+        starter_grading = pool.submit(grade.grade_submission, starter, jobs=1)
+        assert cli.result() == 0
+        return json.loads(out.read_text()), starter_grading.result()
+
+
+def test_points_file_names_every_graded_test_once():
+    _, tests = build_suite()
+    points = grade.load_points(grade.DEFAULT_POINTS, tests)
+    assert sum(entry["points"] for entry in points.values()) == 100
+    public = [name for name, entry in points.items() if entry["visibility"] == "visible"]
+    assert 20 <= len(public) < len(points)
+
+
+def test_reference_gets_full_marks_in_gradescope_format(graded):
+    results, _ = graded
+    assert results["score"] == 100
+    assert {"score", "execution_time", "output", "visibility", "tests"} <= set(results)
+    for test in results["tests"]:
+        assert set(test) == {"name", "score", "max_score", "output", "visibility"}
+        assert test["score"] == test["max_score"], test
+        assert "PASSED" in test["output"]
+    assert "All 30 public tests passed." in results["output"]
+    assert "Hidden tests: 14 of 14 passed." in results["output"]
+
+
+def test_results_show_the_diff_against_the_starter(graded):
+    results, _ = graded
+    assert "--- handout/trainer.py" in results["output"]
+    assert "+            new_goal = episode_experience[-1][3].copy()" in results["output"]
+    assert '-            raise NotImplementedError("update_replay_buffer: relabel for her_type ' \
+           "'final'\")" in results["output"]
+
+
+def test_starter_scores_nothing_on_any_todo_test(graded):
+    _, starter = graded
+    assert starter.score == 0
+    scored = [t for t in starter.tests if t.max_score > 0]
+    assert scored and all(t.status == "failed" for t in scored)
+    assert all("not implemented yet" in t.message for t in scored)
+    assert [t.name for t in starter.tests if t.status == "passed"] == ["no_hindsight.unchanged"]
+    assert "public tests passed" not in report.summary(starter).lower()
+
+
+def test_summary_never_says_all_passed_while_a_hidden_test_failed():
+    grading = report.Grading(tests=[
+        report.TestResult("a", "", 1, 1, "visible", "passed", ""),
+        report.TestResult("b", "", 0, 2, "after_published", "failed", "wrong"),
+        report.TestResult("c", "", 1, 1, "hidden", "passed", ""),
+    ])
+    text = report.summary(grading)
+    assert "All 1 public tests passed." in text and "Hidden tests: 1 of 2 passed." in text
+    assert "all tests passed" not in text.lower()
+
+
+def test_the_shallowest_copy_of_each_file_is_graded_and_named(tmp_path):
+    archive = tmp_path / "hw.zip"
+    with zipfile.ZipFile(archive, "w") as out:
+        out.writestr("__MACOSX/hw/._trainer.py", "junk")
+        out.writestr("hw/old/trainer.py", "old")
+        out.writestr("hw/trainer.py", "new")
+        out.writestr("hw/src/run_episode.py", "episode")
+        out.writestr("hw/report.pdf", "pdf")
+    submission = find_submission(archive)
+    assert submission.files == {"trainer.py": b"new", "run_episode.py": b"episode"}
+    assert any("graded the shallowest, hw/trainer.py" in note for note in submission.notes)
+    assert find_submission(tmp_path / "missing.zip").problem
+
+
+def test_a_folder_of_submissions_gives_one_result_each_and_a_csv(tmp_path):
+    folder = tmp_path / "submissions"
+    write_submission(folder / "alice", reference_files())
+    write_submission(folder / "bob", {"notes.txt": "forgot the files"})
+    (folder / "carol.zip").write_bytes(b"not a zip at all")
+    with zipfile.ZipFile(folder / "dave.zip", "w") as archive:
+        for name, text in reference_files().items():
+            archive.writestr(f"dave_hw3/{name}", text)
+    out = tmp_path / "grades"
+    rows = grade.grade_batch(folder, out, only=["final.copies"], jobs=2)
+    assert [row["student"] for row in rows] == ["alice", "bob", "carol", "dave"]
+    assert [row["score"] for row in rows] == [2, 0, 0, 2]
+    for student in ("alice", "bob", "carol", "dave"):
+        assert json.loads((out / student / "results.json").read_text())["tests"]
+    carol = json.loads((out / "carol" / "results.json").read_text())
+    assert "neither a zip nor a folder" in carol["output"]
+    lines = (out / "scores.csv").read_text().splitlines()
+    assert lines[0].startswith("student,score,max_score") and len(lines) == 5
+
+
+def test_a_grader_failure_still_writes_a_visible_results_json(tmp_path):
+    points = tmp_path / "points.json"
+    points.write_text('{"tests": {}}')
+    out = tmp_path / "results.json"
+    assert grade.main([str(REPO), "--out", str(out), "--points", str(points)]) == 1
+    results = json.loads(out.read_text())
+    assert results["score"] == 0 and results["visibility"] == "visible"
+    assert "autograder itself failed" in results["output"] and "no points for" in results["output"]
+
+
+def test_autograder_zip_grades_on_its_own(tmp_path):
+    zip_path = make_autograder.build(tmp_path / "autograder.zip")
+    root = tmp_path / "autograder"
+    with zipfile.ZipFile(zip_path) as archive:
+        names = set(archive.namelist())
+        archive.extractall(root / "source")
+        modes = {info.filename: info.external_attr >> 16 for info in archive.infolist()}
+    assert {"setup.sh", "run_autograder", "requirements.txt", "course/points.json",
+            "course/graded_tests/relabel.py", "course/probe.py", "bit_flip_env.py"} <= names
+    assert modes["run_autograder"] & 0o111 and modes["setup.sh"] & 0o111
+    assert not {n for n in names if n.startswith("tests/") or "__pycache__" in n}
+    # The solution is not on the grading machine: the student files are the starters.
+    assert "np.random.randint(t, num_steps)" not in (root / "source" / "trainer.py").read_text()
+    for script in ("setup.sh", "run_autograder"):
+        (root / "source" / script).chmod(0o755)
+    write_submission(root / "submission", reference_files())
+    env = dict(os.environ, AUTOGRADER_ROOT=str(root), PYTHON=sys.executable,
+               GRADER_ARGS="--only final.copies --only run_episode.greedy_action")
+    result = subprocess.run(["bash", str(root / "source" / "run_autograder")], env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    results = json.loads((root / "results" / "results.json").read_text())
+    assert results["score"] == 6, results["output"]
