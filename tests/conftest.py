@@ -6,6 +6,14 @@ are done, and every unmarked one passes: ``python -m pytest -m "not student_code
 given code alone.
 """
 
+import os
+import sys
+
+# MuJoCo picks its OpenGL backend when it is first imported, and test modules import it while
+# they are collected: choose headless EGL (as sawyer_reach_env.py does) before any of them.
+if sys.platform.startswith("linux"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 
 def pytest_configure(config):
     config.addinivalue_line(
