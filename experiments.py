@@ -178,6 +178,31 @@ def run_state(run: RunSpec, log_root: Path) -> str:
     return "conflict" if finished else "incomplete"
 
 
+def plan_runs(runs: Sequence[RunSpec], log_root: Path
+              ) -> tuple[list[RunResult], list[RunSpec], list[RunResult]]:
+    """Sort ``runs`` into those finished earlier, those to run, and conflicts (as failures).
+
+    The folder of an unfinished run (interrupted or killed) is deleted, so it starts over.
+    """
+    finished, to_run, conflicts = [], [], []
+    for run in runs:
+        state = run_state(run, log_root)
+        if state == "complete":
+            run_dir = log_root / run.name
+            finished.append(RunResult(run, "skipped", load_wall_seconds(run_dir),
+                                      history=load_history(run_dir)))
+        elif state == "conflict":
+            conflicts.append(RunResult(run, "failed", message=(
+                f"{log_root / run.name} holds a finished run with other flags; move it away "
+                "or choose another --log_root")))
+        else:
+            if state == "incomplete":
+                print(f"removing unfinished run folder {log_root / run.name}", flush=True)
+                shutil.rmtree(log_root / run.name)
+            to_run.append(run)
+    return finished, to_run, conflicts
+
+
 # ---------------------------------------------------------------------------------------------
 # Running: a pool of worker threads, each waiting on one main.py process at a time.
 
@@ -371,22 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(shlex.join(main_command(run, str(log_root))))
         return 0
 
-    skipped, to_run, results = [], [], []
-    for run in runs:
-        state = run_state(run, log_root)
-        if state == "complete":
-            run_dir = log_root / run.name
-            skipped.append(RunResult(run, "skipped", load_wall_seconds(run_dir),
-                                     history=load_history(run_dir)))
-        elif state == "conflict":
-            results.append(RunResult(run, "failed", message=(
-                f"{log_root / run.name} holds a finished run with other flags; move it away "
-                "or choose another --log_root")))
-        else:
-            if state == "incomplete":
-                print(f"removing unfinished run folder {log_root / run.name}", flush=True)
-                shutil.rmtree(log_root / run.name)
-            to_run.append(run)
+    skipped, to_run, results = plan_runs(runs, log_root)
     print(f"{len(runs)} runs: {len(skipped)} finished earlier, {len(to_run)} to run on "
           f"{min(args.workers, max(len(to_run), 1))} workers; logs in {log_root}", flush=True)
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
-import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -33,10 +32,8 @@ from experiments import (
     RunResult,
     RunSpec,
     last_epochs,
-    load_history,
-    load_wall_seconds,
     main_command,
-    run_state,
+    plan_runs,
     summary_table,
 )
 from main import OneLineErrorParser, integer_at_least
@@ -127,21 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(shlex.join(main_command(run, str(log_root))))
         return 0
 
-    finished, to_run = [], []
-    for run in runs:
-        state = run_state(run, log_root)
-        if state == "complete":
-            run_dir = log_root / run.name
-            finished.append(RunResult(run, "skipped", load_wall_seconds(run_dir),
-                                      history=load_history(run_dir)))
-            continue
-        if state == "conflict":
-            print(f"scaling_study.py: error: {log_root / run.name} holds another run; "
-                  "choose another --log_root", file=sys.stderr)
-            return 2
-        if state == "incomplete":
-            shutil.rmtree(log_root / run.name)
-        to_run.append(run)
+    finished, to_run, conflicts = plan_runs(runs, log_root)
     print(f"{len(runs)} runs: {len(finished)} finished earlier, {len(to_run)} to run; "
           f"logs in {log_root}", flush=True)
 
@@ -152,7 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("\ninterrupted: run the same command again to finish", file=sys.stderr)
         return 130
     wall = time.perf_counter() - start
-    results += finished
+    results += finished + conflicts
     failed = [r for r in results if r.status == "failed"]
     for result in failed:
         print(f"\nFAILED {result.run.name}: {result.message}", file=sys.stderr)
