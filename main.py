@@ -9,6 +9,7 @@ folder under ``--log_dir``; watch the runs with ``tensorboard --logdir logs``.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -169,6 +170,11 @@ def make_env(args: argparse.Namespace) -> tuple[gym.Env, int, str]:
     return env, env.max_episode_steps, "float32"
 
 
+def stop_like_ctrl_c(signum: int, frame: object) -> None:
+    """On ``kill`` (SIGTERM), stop as on Ctrl-C: the model is saved and the logs flushed."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     check_device(args.device)
@@ -209,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, stop_like_ctrl_c)
     try:
         sys.exit(main())
     except KeyboardInterrupt:  # Ctrl-C before training started: nothing to save

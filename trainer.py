@@ -333,7 +333,8 @@ def train(
         return env.compute_reward(achieved_goal, desired_goal, None)
 
     (run_dir / "config.json").write_text(json.dumps(flags, indent=2) + "\n")
-    writer = SummaryWriter(log_dir=str(run_dir))
+    # Flushed every 10 s (not the default 120 s) so TensorBoard follows a run closely.
+    writer = SummaryWriter(log_dir=str(run_dir), flush_secs=10)
     writer.add_text("flags", "\n".join(f"    {k}: {v}" for k, v in flags.items()))
     checkpoint_path = run_dir / "q_network.pt"
 

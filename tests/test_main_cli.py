@@ -124,8 +124,9 @@ def test_bit_flip_runs_without_mujoco(tmp_path):
 
 
 @pytest.mark.student_code  # trains, so it runs the students' code
-@pytest.mark.skipif(sys.platform == "win32", reason="SIGINT to a child process is POSIX-only")
-def test_ctrl_c_keeps_the_logs_and_saves_the_model(tmp_path):
+@pytest.mark.skipif(sys.platform == "win32", reason="signals to a child process are POSIX-only")
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "kill"])
+def test_interrupted_run_keeps_the_logs_and_saves_the_model(tmp_path, stop_signal):
     process = subprocess.Popen(
         [sys.executable, "main.py", "--num_bits", "6", "--num_epochs", "1000000",
          "--her_type", "final", "--log_dir", str(tmp_path)],
@@ -136,7 +137,7 @@ def test_ctrl_c_keeps_the_logs_and_saves_the_model(tmp_path):
     while not (run_dir / "config.json").exists() and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(2.0)  # let a few epochs run
-    process.send_signal(signal.SIGINT)
+    process.send_signal(stop_signal)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
     assert "Traceback" not in stderr
