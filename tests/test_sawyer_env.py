@@ -4,16 +4,10 @@ The whole module is skipped when MuJoCo is not installed, so the bit-flip tests 
 """
 
 import importlib
-import os
-import sys
 import warnings
 
 import numpy as np
 import pytest
-
-# MuJoCo chooses its OpenGL backend at import time; ask for headless EGL first, as the env does.
-if sys.platform.startswith("linux"):
-    os.environ.setdefault("MUJOCO_GL", "egl")
 
 mujoco = pytest.importorskip("mujoco", reason="MuJoCo is needed for the Sawyer environment")
 # Imported after the skip check (importlib keeps every import statement at the top of the file).
