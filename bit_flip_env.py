@@ -61,16 +61,34 @@ class BitFlipEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], dict[str, bool]]:
         """Start an episode from a uniformly random state and a different, uniformly random goal.
 
+        Args:
+            seed: reseeds the environment's random generator, as in every gymnasium env.
+            options: ``{"goal_distance": k}`` draws the goal as the start with exactly ``k``
+                bits flipped, ``1 <= k <= num_bits``, chosen uniformly; used to measure how far
+                a policy reaches (``success_by_distance.py``). Training never passes it.
+
         Returns:
             ``(observation, info)``: the observation dict described in the module docstring and
             ``info`` with ``successful_this_state`` and ``is_success``, both False.
         """
         super().reset(seed=seed)
+        goal_distance = (options or {}).get("goal_distance")
+        if goal_distance is not None and (
+            not _is_int(goal_distance) or not 1 <= goal_distance <= self.num_bits
+        ):
+            raise ValueError(
+                f"goal_distance must be an integer in [1, {self.num_bits}], got {goal_distance!r}"
+            )
         self._state = self.np_random.integers(0, 2, size=self.num_bits).astype(np.float32)
-        self._goal = self.np_random.integers(0, 2, size=self.num_bits).astype(np.float32)
-        # An episode whose start is its goal teaches nothing, so draw the goal again.
-        while np.array_equal(self._state, self._goal):
+        if goal_distance is not None:
+            self._goal = self._state.copy()
+            flipped = self.np_random.choice(self.num_bits, size=int(goal_distance), replace=False)
+            self._goal[flipped] = 1.0 - self._goal[flipped]
+        else:
             self._goal = self.np_random.integers(0, 2, size=self.num_bits).astype(np.float32)
+            # An episode whose start is its goal teaches nothing, so draw the goal again.
+            while np.array_equal(self._state, self._goal):
+                self._goal = self.np_random.integers(0, 2, size=self.num_bits).astype(np.float32)
         self._steps = 0
         return self._observation(), {"successful_this_state": False, "is_success": False}
 

@@ -41,6 +41,42 @@ def test_reset_draws_start_and_goal_uniformly():
         assert np.all(np.abs(counts - 500) < 120), counts
 
 
+def test_goal_distance_option_flips_exactly_that_many_bits():
+    env = BitFlipEnv(num_bits=10)
+    env.reset(seed=0)
+    for distance in (1, 4, 10):
+        observation, _ = env.reset(options={"goal_distance": distance})
+        differing = observation["observation"] != observation["desired_goal"]
+        assert differing.sum() == distance
+
+
+def test_goal_distance_option_chooses_the_flipped_bits_uniformly():
+    env = BitFlipEnv(num_bits=4)
+    env.reset(seed=0)
+    counts = np.zeros(4)
+    for _ in range(2000):
+        observation, _ = env.reset(options={"goal_distance": 1})
+        counts += observation["observation"] != observation["desired_goal"]
+    # Each bit is the flipped one about 1/4 of the time (500 each, std about 19).
+    assert np.all(np.abs(counts - 500) < 100), counts
+
+
+def test_empty_options_draw_the_same_episodes_as_no_options():
+    plain, with_empty_options = BitFlipEnv(num_bits=6), BitFlipEnv(num_bits=6)
+    for seed in range(20):
+        a, _ = plain.reset(seed=seed)
+        b, _ = with_empty_options.reset(seed=seed, options={})
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+@pytest.mark.parametrize("distance", [0, 11, 2.0, "3", True])
+def test_invalid_goal_distance_raises_value_error_naming_the_range(distance):
+    env = BitFlipEnv(num_bits=10)
+    with pytest.raises(ValueError, match=r"goal_distance.*\[1, 10\]"):
+        env.reset(seed=0, options={"goal_distance": distance})
+
+
 def test_step_flips_exactly_the_chosen_bit():
     env = BitFlipEnv(num_bits=5)
     observation, _ = env.reset(seed=1)
