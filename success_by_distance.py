@@ -1,0 +1,134 @@
+"""How far a trained bit-flip agent reaches: greedy success rate against start-goal distance.
+
+    python success_by_distance.py logs/bit_flip_50bits_future_seed42
+    python success_by_distance.py logs/bit_flip_100bits_future_seed42 --distances 1 2 4 8
+
+Training draws goals uniformly, about n/2 bits from the start, and the logged success rate
+counts only those. A run that never succeeds there may still reach goals a few bits away: HER
+learns from the goals the agent happened to reach, which at first are close to where it
+started, and its reach grows outward from there. This script loads the ``q_network.pt`` that
+``main.py`` saved, runs greedy episodes of ``n`` steps whose goal is exactly ``k`` bits from the
+start, and prints one row per distance ``k``: the success rate, and how many episodes went
+round in a loop (a greedy policy that flips a wrong bit often flips it straight back).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from main import OneLineErrorParser, integer_at_least
+
+
+def fail(message: str) -> None:
+    print(f"success_by_distance.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+@dataclass
+class DistanceResult:
+    success_rate: float  # fraction of the episodes that reached the goal
+    loop_rate: float  # fraction that came back to a state they had visited: they never succeed
+
+
+def greedy_episodes_at_distance(env, q_net, distance: int, num_episodes: int) -> DistanceResult:
+    """Run ``num_episodes`` greedy episodes whose goal is ``distance`` bits from the start.
+
+    The greedy policy and the environment are both deterministic, so an episode that returns
+    to a state it visited before goes round the same loop until it is truncated; it is stopped
+    there and counted as a loop (a failure).
+    """
+    import torch
+
+    successes = loops = 0
+    for _ in range(num_episodes):
+        observation, _ = env.reset(options={"goal_distance": distance})
+        visited = {observation["observation"].tobytes()}
+        for _ in range(env.max_steps):
+            state_and_goal = np.concatenate(
+                [observation["observation"], observation["desired_goal"]]
+            )
+            with torch.no_grad():
+                action = int(q_net(torch.from_numpy(state_and_goal)[None]).argmax())
+            observation, _, terminated, truncated, _ = env.step(action)
+            if terminated:
+                successes += 1
+                break
+            state = observation["observation"].tobytes()
+            if state in visited:
+                loops += 1
+                break
+            visited.add(state)
+            if truncated:
+                break
+    return DistanceResult(successes / num_episodes, loops / num_episodes)
+
+
+def default_distances(num_bits: int) -> list[int]:
+    """1, 2, 4, 8, ... up to n/2 (the typical distance of a training goal), and n/2 itself."""
+    distances, distance = [], 1
+    while distance < num_bits // 2:
+        distances.append(distance)
+        distance *= 2
+    return distances + [max(1, num_bits // 2)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineErrorParser(
+        prog="success_by_distance.py",
+        description="Greedy success rate of a trained bit-flip agent against goal distance.",
+    )
+    parser.add_argument("run_dir", type=Path, help="run folder holding q_network.pt")
+    parser.add_argument("--distances", type=integer_at_least(1), nargs="+", default=None,
+                        help="start-goal distances in bits (default: 1, 2, 4, ... n/2)")
+    parser.add_argument("--episodes", type=integer_at_least(1), default=100,
+                        help="episodes per distance")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes")
+    args = parser.parse_args(argv)
+
+    checkpoint_path = args.run_dir / "q_network.pt"
+    if not checkpoint_path.is_file():
+        fail(f"no q_network.pt in {args.run_dir} (is it a folder main.py wrote?)")
+
+    import torch
+
+    from bit_flip_env import BitFlipEnv
+    from q_network import QNetwork
+
+    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+    flags = checkpoint["flags"]
+    if flags.get("env") != "bit_flip":
+        fail(f"{args.run_dir} is a {flags.get('env')!r} run; goal distance is defined for "
+             "bit_flip only")
+    num_bits = flags["num_bits"]
+    distances = args.distances or default_distances(num_bits)
+    for distance in distances:
+        if not 1 <= distance <= num_bits:
+            fail(f"--distances must lie in [1, {num_bits}] for this {num_bits}-bit run, "
+                 f"got {distance}")
+
+    q_net = QNetwork(2 * num_bits, num_bits, flags["hidden_dim"])
+    try:
+        q_net.load_state_dict(checkpoint["q_network"])
+    except RuntimeError:
+        fail(f"{checkpoint_path} does not hold this version's QNetwork weights; train it again")
+    q_net.eval()
+
+    env = BitFlipEnv(num_bits)
+    env.reset(seed=args.seed)
+    print(f"{args.run_dir}: {num_bits} bits, {checkpoint['epochs_completed']} epochs, "
+          f"{args.episodes} greedy episodes of {env.max_steps} steps per distance")
+    print("| goal distance (bits) | success rate | caught in a loop |")
+    print("|---|---|---|")
+    for distance in distances:
+        result = greedy_episodes_at_distance(env, q_net, distance, args.episodes)
+        print(f"| {distance} | {result.success_rate:.2f} | {result.loop_rate:.2f} |",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
