@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import torch
 from torch import nn
 
@@ -31,3 +34,25 @@ class QNetwork(nn.Module):
 def copy_to_target(q_net: nn.Module, target_net: nn.Module) -> None:
     """Hard target update: overwrite every weight of ``target_net`` with those of ``q_net``."""
     target_net.load_state_dict(q_net.state_dict())
+
+
+def load_checkpoint(run_dir: str | Path) -> tuple[QNetwork, dict[str, Any]]:
+    """The trained Q-network and the checkpoint dict that ``trainer.train`` saved in ``run_dir``.
+
+    The network's sizes are read from the saved weights. Raises ``ValueError`` with a one-line
+    message if ``run_dir`` holds no ``q_network.pt`` or its weights do not fit this ``QNetwork``.
+    """
+    checkpoint_path = Path(run_dir) / "q_network.pt"
+    if not checkpoint_path.is_file():
+        raise ValueError(f"no q_network.pt in {run_dir} (is it a folder main.py wrote?)")
+    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+    mismatch = f"{checkpoint_path} does not hold this version's QNetwork weights; train it again"
+    try:
+        weights = checkpoint["q_network"]
+        hidden_dim, input_dim = weights["hidden.weight"].shape
+        num_actions = weights["output.weight"].shape[0]
+        q_net = QNetwork(input_dim, num_actions, hidden_dim)
+        q_net.load_state_dict(weights)
+    except (KeyError, RuntimeError):
+        raise ValueError(mismatch) from None
+    return q_net, checkpoint

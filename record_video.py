@@ -67,22 +67,20 @@ def main() -> int:
     if args.episodes < 1:
         fail(f"--episodes must be >= 1, got {args.episodes}")
 
-    checkpoint_path = args.run_dir / "q_network.pt"
-    if not checkpoint_path.is_file():
-        fail(f"no q_network.pt in {args.run_dir} (is it a folder main.py wrote?)")
+    from q_network import load_checkpoint
+
+    try:
+        q_net, checkpoint = load_checkpoint(args.run_dir)
+    except ValueError as error:
+        fail(str(error))
+    flags = checkpoint["flags"]
+    if flags.get("env") != "sawyer_reach":
+        fail(f"{args.run_dir} is a {flags.get('env')!r} run; only sawyer_reach can be rendered")
 
     # sawyer_action_discretize chooses MuJoCo's OpenGL backend, so it is imported before mujoco.
     from sawyer_action_discretize import make_sawyer_reach_discrete  # isort: skip
 
     import mujoco
-    import torch
-
-    from q_network import QNetwork
-
-    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-    flags = checkpoint["flags"]
-    if flags.get("env") != "sawyer_reach":
-        fail(f"{args.run_dir} is a {flags.get('env')!r} run; only sawyer_reach can be rendered")
     try:
         env = make_sawyer_reach_discrete(render_mode="rgb_array", width=args.size,
                                          height=args.size, camera=args.camera)
@@ -91,11 +89,6 @@ def main() -> int:
     except (mujoco.FatalError, RuntimeError) as error:
         fail(f"cannot render: no OpenGL backend for MuJoCo ({error})")
 
-    q_net = QNetwork(4, env.action_space.n, flags["hidden_dim"])
-    try:
-        q_net.load_state_dict(checkpoint["q_network"])
-    except RuntimeError:
-        fail(f"{checkpoint_path} does not hold this version's QNetwork weights; train it again")
     frames, successes = record_episodes(env, q_net, args.episodes, args.seed)
     env.close()
 

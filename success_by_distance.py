@@ -89,16 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the episodes")
     args = parser.parse_args(argv)
 
-    checkpoint_path = args.run_dir / "q_network.pt"
-    if not checkpoint_path.is_file():
-        fail(f"no q_network.pt in {args.run_dir} (is it a folder main.py wrote?)")
-
-    import torch
-
     from bit_flip_env import BitFlipEnv
-    from q_network import QNetwork
+    from q_network import load_checkpoint
 
-    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+    try:
+        q_net, checkpoint = load_checkpoint(args.run_dir)
+    except ValueError as error:
+        fail(str(error))
     flags = checkpoint["flags"]
     if flags.get("env") != "bit_flip":
         fail(f"{args.run_dir} is a {flags.get('env')!r} run; goal distance is defined for "
@@ -109,13 +106,6 @@ def main(argv: list[str] | None = None) -> int:
         if not 1 <= distance <= num_bits:
             fail(f"--distances must lie in [1, {num_bits}] for this {num_bits}-bit run, "
                  f"got {distance}")
-
-    q_net = QNetwork(2 * num_bits, num_bits, flags["hidden_dim"])
-    try:
-        q_net.load_state_dict(checkpoint["q_network"])
-    except RuntimeError:
-        fail(f"{checkpoint_path} does not hold this version's QNetwork weights; train it again")
-    q_net.eval()
 
     env = BitFlipEnv(num_bits)
     env.reset(seed=args.seed)

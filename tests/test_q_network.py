@@ -1,8 +1,9 @@
-"""The Q-network's shapes and the hard target update."""
+"""The Q-network's shapes, the hard target update and loading a saved network."""
 
+import pytest
 import torch
 
-from q_network import QNetwork, copy_to_target
+from q_network import QNetwork, copy_to_target, load_checkpoint
 
 
 def test_maps_a_batch_of_states_and_goals_to_one_value_per_action():
@@ -29,3 +30,25 @@ def test_copy_to_target_makes_the_networks_equal_and_independent():
     with torch.no_grad():
         next(q_net.parameters()).add_(1.0)
     assert not torch.equal(q_net(x), target_net(x))
+
+
+def test_load_checkpoint_rebuilds_the_saved_network_with_its_sizes(tmp_path):
+    torch.manual_seed(0)
+    saved = QNetwork(input_dim=10, num_actions=5, hidden_dim=24)
+    torch.save({"q_network": saved.state_dict(), "flags": {"env": "bit_flip"}},
+               tmp_path / "q_network.pt")
+    loaded, checkpoint = load_checkpoint(tmp_path)
+    x = torch.randn(3, 10)
+    assert torch.equal(loaded(x), saved(x))
+    assert checkpoint["flags"] == {"env": "bit_flip"}
+
+
+def test_load_checkpoint_names_a_folder_without_a_checkpoint(tmp_path):
+    with pytest.raises(ValueError, match="no q_network.pt"):
+        load_checkpoint(tmp_path)
+
+
+def test_load_checkpoint_rejects_weights_of_another_network(tmp_path):
+    torch.save({"q_network": {"layer.weight": torch.zeros(2, 2)}}, tmp_path / "q_network.pt")
+    with pytest.raises(ValueError, match="does not hold this version's QNetwork weights"):
+        load_checkpoint(tmp_path)
