@@ -131,6 +131,9 @@ def test_interrupted_run_keeps_the_logs_and_saves_the_model(tmp_path, stop_signa
         [sys.executable, "main.py", "--num_bits", "6", "--num_epochs", "1000000",
          "--her_type", "final", "--log_dir", str(tmp_path)],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # A shell starts background jobs (`pytest &`) with SIGINT ignored, and Python then
+        # leaves it ignored: give the run the Ctrl-C of a terminal, whoever started pytest.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     run_dir = tmp_path / "bit_flip_6bits_final_seed42"
     deadline = time.monotonic() + 60
