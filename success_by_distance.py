@@ -23,11 +23,6 @@ import numpy as np
 from main import OneLineErrorParser, integer_at_least
 
 
-def fail(message: str) -> None:
-    print(f"success_by_distance.py: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
-
-
 @dataclass
 class DistanceResult:
     success_rate: float  # fraction of the episodes that reached the goal
@@ -95,17 +90,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         q_net, checkpoint = load_checkpoint(args.run_dir)
     except ValueError as error:
-        fail(str(error))
+        parser.error(str(error))
     flags = checkpoint["flags"]
     if flags.get("env") != "bit_flip":
-        fail(f"{args.run_dir} is a {flags.get('env')!r} run; goal distance is defined for "
-             "bit_flip only")
+        parser.error(f"{args.run_dir} is a {flags.get('env')!r} run; goal distance is defined "
+                     "for bit_flip only")
     num_bits = flags["num_bits"]
     distances = args.distances or default_distances(num_bits)
     for distance in distances:
         if not 1 <= distance <= num_bits:
-            fail(f"--distances must lie in [1, {num_bits}] for this {num_bits}-bit run, "
-                 f"got {distance}")
+            parser.error(f"--distances must lie in [1, {num_bits}] for this {num_bits}-bit "
+                         f"run, got {distance}")
 
     env = BitFlipEnv(num_bits)
     env.reset(seed=args.seed)
