@@ -49,10 +49,10 @@ def random_states_and_goals(
     row ``i`` in ``distances[i]`` bits chosen uniformly."""
     batch = distances.shape[0]
     states = torch.randint(0, 2, (batch, num_bits), generator=generator).float()
-    # The ranks of random numbers are a uniformly random permutation per row; bits ranked below
-    # the row's distance are flipped.
-    ranks = torch.rand(batch, num_bits, generator=generator).argsort(dim=1).argsort(dim=1)
-    flipped = (ranks < distances[:, None]).float()
+    # Sorting random numbers gives a uniformly random permutation of the bits per row; the bits
+    # holding its values below the row's distance are flipped.
+    permutation = torch.rand(batch, num_bits, generator=generator).argsort(dim=1)
+    flipped = (permutation < distances[:, None]).float()
     return states, (states + flipped) % 2
 
 
@@ -164,10 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     num_bits = args.num_bits
     max_distance = num_bits if args.max_distance is None else args.max_distance
     distances = args.distances or default_distances(num_bits)
-    for name, values in (("--max_distance", [max_distance]), ("--distances", distances)):
-        for value in values:
-            if value > num_bits:
-                parser.error(f"{name} must be at most --num_bits ({num_bits}), got {value}")
+    if max_distance > num_bits:
+        parser.error(f"--max_distance must be at most --num_bits ({num_bits}), got {max_distance}")
+    if max(distances) > num_bits:
+        parser.error(f"--distances must be at most --num_bits ({num_bits}), got {max(distances)}")
 
     print(f"{num_bits} bits, goals 1-{max_distance} bits away, hidden {args.hidden_dim}, "
           f"batch {args.batch_size}, lr {args.lr:g}; greedy success at each goal distance "
