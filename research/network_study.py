@@ -117,6 +117,7 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
         if result.returncode != 0:
             raise RuntimeError(f"{' '.join(command)} failed: {result.stderr.strip()}")
         checkpoint = torch.load(log_dir / run_name / "q_network.pt", weights_only=True)
+        pairs = pair_values(log_dir / run_name) if q_network == "bitwise_no_summary" else None
     history = checkpoint["history"]
     success = [epoch["success_rate"] for epoch in history]
     seconds = [epoch["seconds"] for epoch in history]
@@ -131,7 +132,31 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
         "wall_s": wall, "final_success": sum(success[-WINDOW:]) / len(success[-WINDOW:]),
         "best_window_success": best_window_mean(success),
         "load_average": [load_before, load_average()], "host": platform.node(),
+        "success_by_epoch": [round(rate, 4) for rate in success],
+        **({} if pairs is None else {"pair_values": pairs}),
     }
+
+
+def pair_values(run_dir: Path) -> dict[str, float]:
+    """The four Q-values of a saved ``bitwise_no_summary`` network, one per ``(state_i, goal_i)``
+    pair ("01" is a 0 bit whose goal is 1). With no summary they do not depend on the other bits,
+    so they are the whole greedy policy: it reaches every goal exactly when both differing pairs
+    ("01", "10") score above both matching ones ("00", "11")."""
+    import torch
+
+    from q_network import load_checkpoint
+
+    q_net, _ = load_checkpoint(run_dir)
+    state_and_goal = torch.tensor([[0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 1.0]])
+    with torch.no_grad():
+        values = q_net(state_and_goal)[0].tolist()
+    pairs = ("00", "01", "10", "11")
+    return {pair: round(value, 4) for pair, value in zip(pairs, values, strict=True)}
+
+
+def ranks_every_differing_bit_first(pairs: dict[str, float]) -> bool:
+    """Whether the greedy policy of these pair values flips only differing bits."""
+    return min(pairs["01"], pairs["10"]) > max(pairs["00"], pairs["11"])
 
 
 def fit_cell(num_bits: int, q_network: str, hidden_dim: int, steps: int, eval_every: int,

@@ -177,3 +177,25 @@ def test_a_bitwise_network_without_a_summary_learns_eight_bits_with_her(tmp_path
                    steps_per_episode=8, q_network="bitwise_no_summary", hidden_dim=16,
                    progress=False, seed=0)
     assert sum(s.success_rate for s in result.history[-10:]) / 10 >= 0.9
+
+
+@pytest.mark.parametrize("pairs, flips_only_differing_bits", [
+    ({"00": -3.0, "01": -1.0, "10": -2.0, "11": -2.5}, True),
+    ({"00": -1.5, "01": -1.0, "10": -2.0, "11": -2.5}, False),  # a 0 bit matching its goal
+    ({"00": -3.0, "01": -1.0, "10": -2.0, "11": -1.5}, False),  # a 1 bit matching its goal
+])
+def test_pair_values_give_the_optimal_policy_only_when_both_differing_pairs_score_highest(
+        pairs, flips_only_differing_bits):
+    assert network_study.ranks_every_differing_bit_first(pairs) is flips_only_differing_bits
+
+
+@pytest.mark.student_code  # trains with trainer.train, so it runs the students' code
+def test_the_pair_values_of_a_network_that_learned_rank_the_differing_pairs_first(tmp_path):
+    from bit_flip_env import BitFlipEnv
+    from trainer import train
+
+    train(BitFlipEnv(8), tmp_path / "run", num_epochs=30, her_type="future", steps_per_episode=8,
+          q_network="bitwise_no_summary", hidden_dim=16, progress=False, seed=0)
+    pairs = network_study.pair_values(tmp_path / "run")
+    assert set(pairs) == {"00", "01", "10", "11"}
+    assert network_study.ranks_every_differing_bit_first(pairs)
