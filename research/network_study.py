@@ -308,7 +308,7 @@ def table(rows: Sequence[dict[str, Any]]) -> str:
         if row["study"] == "dqn":
             steps = "never" if row["epochs_to_090"] is None else \
                 f"{row['epochs_to_090']} epochs ({40 * row['epochs_to_090']:,} grad steps)"
-            budget = f"{row['num_epochs']} epochs"
+            budget = " ".join([f"{row['num_epochs']} epochs", *row.get("extra_flags", [])])
             her, reached = row["her_type"], f"{row['best_window_success']:.2f}"
             last = f"{row['final_success']:.2f}"
         elif row["study"] == "fit":

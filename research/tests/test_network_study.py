@@ -199,3 +199,8 @@ def test_the_pair_values_of_a_network_that_learned_rank_the_differing_pairs_firs
     pairs = network_study.pair_values(tmp_path / "run")
     assert set(pairs) == {"00", "01", "10", "11"}
     assert network_study.ranks_every_differing_bit_first(pairs)
+
+
+def test_the_table_shows_the_main_py_flags_a_run_added_to_its_budget():
+    text = network_study.table([dqn_row(extra_flags=["--epsilon", "0.05"])])
+    assert "| 100 epochs --epsilon 0.05 |" in text
