@@ -211,8 +211,6 @@ def test_each_seed_of_the_shipped_bands_lies_inside_its_own_band():
             assert problems == dict.fromkeys(check_results.METRICS), (e["name"], seed)
 
 
-@pytest.mark.xfail(strict=True, reason="the committed bands lack seeds of some handout runs: "
-                   "complete them with python -m research.make_bands, then drop this mark")
 def test_shipped_bands_cover_every_handout_run_over_at_least_5_seeds():
     bands = check_results.load_bands()
     handout = [(run.env, run.num_bits, run.num_epochs, run.her_type)
