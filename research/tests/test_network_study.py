@@ -204,3 +204,11 @@ def test_the_pair_values_of_a_network_that_learned_rank_the_differing_pairs_firs
 def test_the_table_shows_the_main_py_flags_a_run_added_to_its_budget():
     text = network_study.table([dqn_row(extra_flags=["--epsilon", "0.05"])])
     assert "| 100 epochs --epsilon 0.05 |" in text
+
+
+@pytest.mark.student_code  # runs main.py, so it runs the students' code
+def test_a_dqn_row_keeps_every_epochs_success_rate_and_the_pair_values():
+    row = network_study.dqn_cell(4, "bitwise_no_summary", 8, "future", seed=0, num_epochs=3)
+    assert len(row["success_by_epoch"]) == 3
+    assert all(0.0 <= rate <= 1.0 for rate in row["success_by_epoch"])
+    assert set(row["pair_values"]) == {"00", "01", "10", "11"}
