@@ -101,7 +101,7 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
     """Train with ``main.py`` (``RUN_MAIN``) in its own process; the epoch and the wall time
     (from the start of the process) at which the 50-epoch mean success rate first reaches
     0.9."""
-    import torch
+    from q_network import load_checkpoint
 
     with tempfile.TemporaryDirectory() as scratch:
         log_dir = Path(scratch) if log_dir is None else log_dir
@@ -116,8 +116,8 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
         wall = time.perf_counter() - start
         if result.returncode != 0:
             raise RuntimeError(f"{' '.join(command)} failed: {result.stderr.strip()}")
-        checkpoint = torch.load(log_dir / run_name / "q_network.pt", weights_only=True)
-        pairs = pair_values(log_dir / run_name) if q_network == "bitwise_no_summary" else None
+        q_net, checkpoint = load_checkpoint(log_dir / run_name)
+        pairs = pair_values(q_net) if q_network == "bitwise_no_summary" else None
     history = checkpoint["history"]
     success = [epoch["success_rate"] for epoch in history]
     seconds = [epoch["seconds"] for epoch in history]
@@ -137,16 +137,13 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
     }
 
 
-def pair_values(run_dir: Path) -> dict[str, float]:
-    """The four Q-values of a saved ``bitwise_no_summary`` network, one per ``(state_i, goal_i)``
+def pair_values(q_net: Any) -> dict[str, float]:
+    """The four Q-values of a ``bitwise_no_summary`` network, one per ``(state_i, goal_i)``
     pair ("01" is a 0 bit whose goal is 1). With no summary they do not depend on the other bits,
     so they are the whole greedy policy: it reaches every goal exactly when both differing pairs
     ("01", "10") score above both matching ones ("00", "11")."""
     import torch
 
-    from q_network import load_checkpoint
-
-    q_net, _ = load_checkpoint(run_dir)
     state_and_goal = torch.tensor([[0.0, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0, 1.0]])
     with torch.no_grad():
         values = q_net(state_and_goal)[0].tolist()

@@ -192,11 +192,12 @@ def test_pair_values_give_the_optimal_policy_only_when_both_differing_pairs_scor
 @pytest.mark.student_code  # trains with trainer.train, so it runs the students' code
 def test_the_pair_values_of_a_network_that_learned_rank_the_differing_pairs_first(tmp_path):
     from bit_flip_env import BitFlipEnv
+    from q_network import load_checkpoint
     from trainer import train
 
     train(BitFlipEnv(8), tmp_path / "run", num_epochs=30, her_type="future", steps_per_episode=8,
           q_network="bitwise_no_summary", hidden_dim=16, progress=False, seed=0)
-    pairs = network_study.pair_values(tmp_path / "run")
+    pairs = network_study.pair_values(load_checkpoint(tmp_path / "run")[0])
     assert set(pairs) == {"00", "01", "10", "11"}
     assert network_study.ranks_every_differing_bit_first(pairs)
 
