@@ -73,15 +73,15 @@ def band(values: Sequence[float], floor: float, low_limit: float | None = None,
     return {"low": round(low, 4), "high": round(high, 4)}
 
 
-def first_epoch_band(values: Sequence[int | None]) -> dict[str, Any]:
-    """The band of the first epoch whose 50-epoch mean reaches 0.9; ``never`` if a seed never
-    reached it (then "never" is also accepted)."""
+def first_epoch_band(values: Sequence[int | None], num_epochs: int) -> dict[str, Any]:
+    """The band of the first epoch whose 50-epoch mean reaches 0.9, within the run's epochs
+    (counted from 0); ``never`` if a seed never reached it (then "never" is also accepted)."""
     reached = [v for v in values if v is not None]
     never = len(reached) < len(values)
     if not reached:
         return {"low": None, "high": None, "never": True}
     floor = max(FIRST_EPOCH_FRACTION * statistics.mean(reached), FIRST_EPOCH_MIN)
-    limits = band(reached, floor, low_limit=check_results.WINDOW - 1)
+    limits = band(reached, floor, low_limit=check_results.WINDOW - 1, high_limit=num_epochs - 1)
     return {"low": int(limits["low"] // 1), "high": int(-(-limits["high"] // 1)), "never": never}
 
 
@@ -110,7 +110,8 @@ def run_entry(spec: experiments.RunSpec, run_dirs: dict[int, Path]) -> dict[str,
         "success": band([m["success"] for m in measured.values()], SUCCESS_FLOOR, 0.0, 1.0),
         "reward": band([m["reward"] for m in measured.values()],
                        reward_floor(list(run_dirs.values())), worst, 0.0),
-        "first_090": first_epoch_band([m["first_090"] for m in measured.values()]),
+        "first_090": first_epoch_band([m["first_090"] for m in measured.values()],
+                                      spec.num_epochs),
     }
     return {
         "name": spec.name.rsplit("_seed", 1)[0], "env": spec.env, "num_bits": spec.num_bits,

@@ -24,13 +24,18 @@ def test_band_of_seeds_that_agree_is_widened_by_the_floor_and_clipped():
 
 
 def test_first_epoch_band_accepts_never_when_a_seed_never_reached_it():
-    band = make_bands.first_epoch_band([100, 120, None])
+    band = make_bands.first_epoch_band([100, 120, None], num_epochs=500)
     assert band == {"low": 80, "high": 140, "never": True}
-    assert make_bands.first_epoch_band([None, None]) == {"low": None, "high": None, "never": True}
+    assert make_bands.first_epoch_band([None, None], num_epochs=500) == {
+        "low": None, "high": None, "never": True}
 
 
 def test_first_epoch_band_starts_no_earlier_than_the_first_full_window():
-    assert make_bands.first_epoch_band([49, 50])["low"] == check_results.WINDOW - 1
+    assert make_bands.first_epoch_band([49, 50], num_epochs=500)["low"] == check_results.WINDOW - 1
+
+
+def test_first_epoch_band_ends_no_later_than_the_runs_last_epoch():
+    assert make_bands.first_epoch_band([545, 953], num_epochs=1000)["high"] == 999
 
 
 def test_order_needs_half_the_smallest_gap_and_allows_twice_the_largest_spread():
