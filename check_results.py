@@ -371,6 +371,10 @@ def check(folders: Sequence[str], bands: dict[str, Any], min_seeds: int = MIN_SE
                     f" for {order_seeds} seed{'s' if order_seeds > 1 else ''}")
     if unchecked:
         summary += f"; {len(unchecked)} run{'s' if len(unchecked) > 1 else ''} not checked"
+    if not order and not unchecked:
+        # Only runs whose band has too few seeds: nothing was checked, so nothing passed.
+        lines.append("\nno handout run had a band to check it against: NOT CHECKED")
+        return "\n".join(lines), False
     lines.append(f"\n{summary}: {'PASS' if passed else 'FAIL'}")
     return "\n".join(lines), passed
 

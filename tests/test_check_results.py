@@ -185,6 +185,15 @@ def test_handout_run_without_a_band_yet_is_named_so_not_as_a_run_with_other_flag
     assert "other flags" not in out
 
 
+def test_only_runs_without_a_band_yet_do_not_pass(tmp_path, bands_file, capsys):
+    write_run(tmp_path, "final", constant(1.0), constant(-33.0),
+              flags={"num_bits": 6, "num_epochs": 250})
+    code, out = run_check(capsys, bands_file(), tmp_path)
+    assert code == 1, out
+    assert "no band yet for" in out
+    assert out.rstrip().endswith("no handout run had a band to check it against: NOT CHECKED")
+
+
 @pytest.mark.parametrize("make", ["missing", "no_runs", "bad_bands"])
 def test_bad_input_exits_2_with_one_line_on_stderr(tmp_path, bands_file, capsys, make):
     folder = tmp_path / "logs"
