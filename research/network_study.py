@@ -351,6 +351,13 @@ def scaling_cells(bits: Sequence[int], networks: Sequence[str],
     return sorted(cells, key=lambda cell: cell["num_bits"] * cell["num_epochs"])
 
 
+def recorded_scaling_rows(path: Path = RESULTS) -> list[dict[str, Any]]:
+    """The recorded result of every cell of the whole study, whichever cells a command ran: the
+    figure always shows them all."""
+    cells = scaling_cells(SCALING_BITS, list(SCALING_NETWORKS), SCALING_HER)
+    return [row for row in (find_result(cell, path) for cell in cells) if row is not None]
+
+
 def scaling_table(rows: Sequence[dict[str, Any]]) -> str:
     """One row per n and network: for each HER type the success over the last 50 epochs and the
     epoch (and seconds) at which the 50-epoch mean first reached 0.9."""
@@ -528,8 +535,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(table(read_results()))
     elif args.command == "figure":
         rows = [row for row in read_results() if row["study"] == "zero_shot"]
-        cells = scaling_cells(SCALING_BITS, list(SCALING_NETWORKS), SCALING_HER)
-        scaling_rows = [row for row in (find_result(cell) for cell in cells) if row is not None]
+        scaling_rows = recorded_scaling_rows()
         if not rows and not scaling_rows:
             parser.error(f"no zero_shot or scaling results in {RESULTS}; run them first")
         for path, figure in ((FIGURE, rows and plot_zero_shot(rows)),
@@ -556,7 +562,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows = [row for row in (find_result(cell) for cell in cells) if row is not None]
         print(scaling_table(rows))
         if rows and not args.dry_run:
-            figure = plot_scaling(rows)
+            figure = plot_scaling(recorded_scaling_rows())
             for suffix in (".png", ".pdf"):
                 figure.savefig(SCALING_FIGURE.with_suffix(suffix), dpi=120)
             total = sum(row["wall_s"] for row in rows)

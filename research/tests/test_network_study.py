@@ -124,6 +124,17 @@ def test_the_scaling_table_says_when_each_cell_reached_09_and_which_were_not_run
                     "0.97 / epoch 60, 75 s |")
 
 
+def test_the_scaling_figure_is_drawn_from_every_recorded_cell_not_only_those_just_run(tmp_path):
+    results = tmp_path / "results.jsonl"
+    for cell in network_study.scaling_cells([10, 1000], ["mlp"], ["future"]):
+        network_study.append_result(dqn_row(**cell), results)
+    network_study.append_result(dqn_row(num_bits=10, q_network="mlp", her_type="future",
+                                        num_epochs=7), results)  # not a cell of the study
+    rows = network_study.recorded_scaling_rows(results)
+    assert sorted(row["num_bits"] for row in rows) == [10, 1000]
+    assert all(row["num_epochs"] != 7 for row in rows)
+
+
 def test_the_scaling_figure_has_a_line_per_network_and_her_type():
     rows = [dqn_row(num_bits=n, q_network=q, her_type=h)
             for n in (10, 100) for q in ("mlp", "bitwise_no_summary") for h in ("final", "future")]
