@@ -14,6 +14,7 @@ moved into place.
 from __future__ import annotations
 
 import argparse
+import re
 import shutil
 import sys
 import tempfile
@@ -47,11 +48,28 @@ def handout_files(root: Path = REPO) -> dict[str, tuple[bytes, int]]:
                 errors.extend(problem.errors)
                 continue
         files[name] = (data, path.stat().st_mode & 0o777)
+    if "pyproject.toml" in files:
+        data, mode = files["pyproject.toml"]
+        files["pyproject.toml"] = (shipped_testpaths(data.decode("utf-8"), set(files))
+                                   .encode("utf-8"), mode)
     if not errors:
         errors = solution_leaks(root, files)
     if errors:
         raise MarkerErrors(errors)
     return files
+
+
+def shipped_testpaths(pyproject: str, names: set[str]) -> str:
+    """``pyproject`` with pytest's ``testpaths`` cut to the folders that hold a handout file, so
+    the handout names no folder (``research/tests``) that it does not have."""
+    lines = pyproject.splitlines(keepends=True)
+    for number, line in enumerate(lines):
+        match = re.fullmatch(r'testpaths = \[(.*)\]\s*', line)
+        if match:
+            folders = re.findall(r'"([^"]+)"', match.group(1))
+            kept = [f for f in folders if any(n.startswith(f"{f}/") for n in names)]
+            lines[number] = "testpaths = [" + ", ".join(f'"{f}"' for f in kept) + "]\n"
+    return "".join(lines)
 
 
 def _normalised(line: str) -> str:

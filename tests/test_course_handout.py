@@ -48,6 +48,12 @@ def test_handout_leaves_out_the_research_scripts_and_every_reference_figure(hand
     assert not {n for n in names if n.endswith((".png", ".pdf", ".gif"))}
 
 
+def test_handout_pyproject_names_only_test_folders_the_handout_has(handout):
+    text = (handout / "pyproject.toml").read_text(encoding="utf-8")
+    assert 'testpaths = ["tests"]\n' in text
+    assert "research" not in text
+
+
 def test_handout_markdown_has_no_instructor_passage(handout):
     for name in ("README.md", "HOMEWORK.md"):
         text = (handout / name).read_text(encoding="utf-8")
