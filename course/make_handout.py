@@ -4,7 +4,8 @@
 
 Writes ``dist/handout/`` and ``dist/handout.zip`` (whose files sit under ``handout/``): every file
 of the assignment (``project_files``) with each solution region replaced by its TODO prompt and a
-``raise NotImplementedError`` (``markers``), and instructor-only Markdown left out. Every file is
+``raise NotImplementedError`` (``markers``), instructor-only Markdown left out and
+``pyproject.toml``'s pytest ``testpaths`` cut to the test folders that ship. Every file is
 transformed in memory first, so a marker error, or a handout line that repeats a line of a
 solution region (``solution_leaks``), stops the build with ``file:line: message`` and exit
 status 1 before anything is written; the result is then written to a temporary folder and
