@@ -13,10 +13,10 @@ import subprocess
 from pathlib import Path
 
 # Never part of the handout: the course tooling, the research scripts with their notes and
-# reference figures, CI, build outputs and the tooling's own tests.
+# reference figures, CI and build outputs (the tooling's own tests are in course/tests/).
 EXCLUDED = (
     "course/*", "research/*", ".ci/*", "dist/*", "logs/*", "runs/*", "handout/*", ".git/*",
-    ".github/*", "tests/test_course_*",
+    ".github/*",
 )
 # Skipped when walking a folder without git (what .gitignore would skip).
 SKIPPED_NAMES = {

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from course import grade, make_autograder, report, term, version
-from tests.test_course_grader import reference_files, starter_files, write_submission
+from course.tests.test_grader import reference_files, starter_files, write_submission
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 ONLY = ["final.copies"]  # one small group: these tests are about the batch, not the grading
 METADATA = """\
 submission_101:

@@ -16,7 +16,7 @@ import pytest
 
 from course import grade
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TRAIN = "train.six_bits_final"
 
 FINAL_RELABEL = """\

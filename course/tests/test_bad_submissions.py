@@ -9,7 +9,7 @@ import pytest
 
 from course import grade, report
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TIME_LIMIT_S = 20.0  # per child process: the reference needs 2 s, 9 s on a busy machine
 RELABEL, EPISODE = "final.copies", "run_episode.greedy_action"
 

@@ -13,7 +13,7 @@ from course.markers import (
     strip_instructor_text,
 )
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 STUDENT_FILES = ("trainer.py", "run_episode.py")
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from course import grade
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 FINAL = """\
             new_goal = episode_experience[-1][3].copy()

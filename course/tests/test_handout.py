@@ -14,7 +14,7 @@ from course import make_handout
 from course.markers import MarkerErrors, make_starter
 from course.project_files import project_files
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,7 @@ def test_handout_holds_the_assignment_and_none_of_the_course_tooling(handout, bu
     assert {"main.py", "trainer.py", "run_episode.py", "requirements.txt", "test_installation.py",
             "tests/conftest.py", "tests/test_update_replay_buffer.py"} <= names
     assert not {n for n in names if n.startswith(("course/", ".ci/", "dist/", "logs/"))}
-    assert not {n for n in names if "test_course_" in n or "__pycache__" in n}
+    assert not {n for n in names if "__pycache__" in n}
     with zipfile.ZipFile(built[1]) as archive:
         assert sorted(archive.namelist()) == sorted(f"handout/{n}" for n in names)
 

@@ -17,7 +17,7 @@ import pytest
 
 from course import grade
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 GREEDY = """\
         with torch.no_grad():

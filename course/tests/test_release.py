@@ -11,7 +11,7 @@ from course import grading_summary, release
 from course.markers import find_regions
 from course.project_files import project_files
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def git(root: Path, *args: str) -> None:

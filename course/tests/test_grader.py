@@ -16,7 +16,7 @@ from course.graded_tests import build_suite
 from course.markers import find_regions, make_starter, stub
 from course.submission import find_submission
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 STUDENT_FILES = ("trainer.py", "run_episode.py")
 
 

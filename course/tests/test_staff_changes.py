@@ -14,7 +14,7 @@ from course import grade, grading_summary, listing, report
 from course.graded_tests import GradedTest, build_suite, relabel
 from course.markers import find_regions, make_starter
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 STUDENT_FILES = ("trainer.py", "run_episode.py")
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from course import grade, listing, make_handout
 from course.graded_tests import build_suite
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def public_test_names(path: Path) -> set[str]:
@@ -24,7 +24,7 @@ def test_every_public_twin_is_a_test_that_ships_in_the_handout():
     shipped = set(make_handout.handout_files(REPO))
     for twin in twins:
         file, name = twin.split("::")
-        assert file in shipped and not Path(file).name.startswith("test_course_"), twin
+        assert file in shipped and file.startswith("tests/"), twin
         assert name in public_test_names(REPO / file), twin
 
 

@@ -2,7 +2,7 @@
 
 Each mutant is the reference with one bug a student might write; it must lose the points of the
 named graded test. Mutants are graded on that test's group only, two at a time. (One array reused
-for every relabeled copy is no bug: ``replay_buffer.add`` copies, see test_course_alternatives.)
+for every relabeled copy is no bug: ``replay_buffer.add`` copies; see test_alternatives.py.)
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -13,7 +13,7 @@ import pytest
 from course import grade
 from course.graded_tests import build_suite
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 FINAL_RELABEL = """\
             new_goal = episode_experience[-1][3].copy()

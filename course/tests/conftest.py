@@ -1,0 +1,3 @@
+"""The tooling's tests share the public tests' settings (MuJoCo's headless backend)."""
+
+import tests.conftest  # noqa: F401
