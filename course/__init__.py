@@ -8,6 +8,7 @@ Run each tool from the repository root:
     python -m course.grade --list           # the table of the graded tests
     python -m course.term OUT               # tests.csv and the failure table, again
     python -m course.measure_grading        # wall time and peak memory of grading
+    python -m course.gradescope_limits -- CMD  # CMD under 768 MB and half a CPU, measured
     python -m course.make_autograder        # dist/autograder.zip for Gradescope
     python -m course.release                # both, from one commit, stamped with its version
     python -m course.check_autograder       # setup.sh and run_autograder from a bare venv
@@ -19,6 +20,8 @@ Files, one idea each:
     submission.py      finds trainer.py and run_episode.py in a zip or folder
     changes.py         what a submitted file changes outside its TODO regions (syntax trees)
     sandbox.py         runs student code in a child process with time and memory limits
+    isolation.py       what isolates that child (namespaces, a sandbox user) and sweeps it after
+    launcher.py        the child's first program: builds its view of the machine, drops privileges
     probe.py           the child's side: calls the student's functions, records what happened
     graded_tests/      the graded tests: inputs for the probes and the checks of their records
     points.json        points and visibility of every graded test
@@ -28,6 +31,7 @@ Files, one idea each:
     version.py         the grader's version (the release's version.json) for every result
     term.py            a term's batch: Gradescope export names, failures per test, diffs, regrade
     measure_grading.py what grading costs: wall time, CPU time, peak memory of the process tree
+    gradescope_limits.py runs a command under Gradescope's smallest machine's limits (a cgroup)
     make_autograder.py the Gradescope autograder zip (setup.sh, run_autograder, the grader)
     autograder/        setup.sh and run_autograder, as Gradescope runs them
     check_autograder.py  proves setup.sh and run_autograder from nothing installed
@@ -35,4 +39,5 @@ Files, one idea each:
     grading_summary.py HOMEWORK.md's grading table, generated from points.json
     STAFF.md           the staff guide: Gradescope settings, releases, regrades, bug reports
     RUBRIC.md          the rubric of the written questions
+    tests/             the tooling's own tests (staff only; test_red_team.py attacks the grader)
 """

@@ -24,22 +24,27 @@ from __future__ import annotations
 import argparse
 import difflib
 import fnmatch
+import functools
 import importlib
+import importlib.util
 import json
+import multiprocessing
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course import listing, report, term
+from course import isolation, listing, report, term
 from course.changes import Change, changes_outside_regions, given_code_changes
 from course.graded_tests import CheckFailed, GradedTest, Group, Skipped, build_suite
+from course.isolation import Isolation, IsolationUnavailable
 from course.markers import make_starter
 from course.project_files import runtime_files
 from course.sandbox import ChildRun, run_probes
@@ -49,6 +54,9 @@ from course.version import grader_version
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_POINTS = Path(__file__).resolve().parent / "points.json"
 DEFAULT_MEMORY_MB = 4096
+# The grading process's own address space: the children's records are capped, and so is it, so
+# that a flood ends in a grader error with a message rather than in a machine out of memory.
+GRADER_MEMORY_MB = 8192
 VISIBILITIES = ("visible", "hidden", "after_due_date", "after_published")
 SIGNATURES = {
     "update_replay_buffer": "update_replay_buffer(replay_buffer, episode_experience, her_type, "
@@ -98,17 +106,81 @@ def make_workspace(folder: Path, root: Path, files: dict[str, bytes]) -> None:
         (folder / name).write_bytes(data)
 
 
-def run_group(group: Group, probe_ids: set[str], root: Path, files: dict[str, bytes],
+def run_group(group: Group, probe_ids: frozenset[str], root: Path, files: dict[str, bytes],
               starters: dict[str, str], time_limit_s: float | None,
-              memory_limit_mb: int) -> ChildRun:
-    """One child process for the group's probes that the chosen tests read."""
+              memory_limit_mb: int, isolation_: Isolation, deadline: Deadline) -> ChildRun:
+    """One sandboxed child process for the group's probes that the chosen tests read."""
     probes = [probe.request() for probe in group.probes if probe.id in probe_ids]
+    limit = deadline.allow(time_limit_s or group.time_limit_s)
+    if limit <= 0:
+        return ChildRun(not_run=deadline.message())
     with tempfile.TemporaryDirectory(prefix=f"grade-{group.name}-") as folder:
-        workspace = Path(folder)
+        os.chmod(folder, 0o711)  # a sandbox user may reach its workspace, and list nothing
+        workspace = Path(folder) / "workspace"
+        workspace.mkdir()
         make_workspace(workspace, root, files)
-        return run_probes(workspace, probes,
-                          time_limit_s=time_limit_s or group.time_limit_s,
-                          memory_limit_mb=memory_limit_mb, starters=starters)
+        run = run_probes(workspace, probes, time_limit_s=limit,
+                         memory_limit_mb=memory_limit_mb, starters=starters,
+                         isolation_=isolation_)
+    # The address-space limit is the child's own; a container's memory (768 MB on Gradescope's
+    # smallest machine) may be the tighter one, and the messages name the one that applies.
+    run.memory_limit_mb = min(memory_limit_mb, isolation.container_memory_mb() or memory_limit_mb)
+    return run
+
+
+@dataclass(frozen=True)
+class Child:
+    """One child process: the probes of one group that public tests read, or those that only
+    hidden tests read. A child never holds both, so nothing a public test shows (an exception's
+    message, what the code printed) can carry a hidden test's inputs."""
+
+    group: Group
+    public: bool
+    probe_ids: frozenset[str]
+
+    @property
+    def name(self) -> str:
+        return self.group.name if self.public else f"{self.group.name} (hidden tests)"
+
+
+def split_children(groups: Sequence[Group], tests: Sequence[GradedTest],
+                   points: dict[str, dict[str, Any]]) -> list[Child]:
+    """The children that run the chosen ``tests``' probes, group by group, public part first."""
+    children = []
+    for group in groups:
+        chosen = [test for test in tests if test.group == group.name]
+        public = {p for t in chosen if points[t.name]["visibility"] == report.PUBLIC
+                  for p in t.probes}
+        hidden = {p for t in chosen for p in t.probes} - public
+        children.extend(Child(group, part == public, frozenset(part))
+                        for part in (public, hidden) if part)
+    return children
+
+
+@dataclass
+class Deadline:
+    """The grader's total time budget (Gradescope stops a run after 10 minutes by default).
+
+    A child gets at most what is left of the budget less ``RESERVE_S``, kept for the checks made
+    here (the training test trains a network) and for writing results.json; a group that would
+    get less than ``MIN_CHILD_S`` is not run, and its tests fail with ``message()``.
+    """
+
+    seconds: float | None
+    start: float = field(default_factory=time.monotonic)
+    RESERVE_S = 60.0
+    MIN_CHILD_S = 5.0
+
+    def allow(self, limit_s: float) -> float:
+        if self.seconds is None:
+            return limit_s
+        left = self.seconds - (time.monotonic() - self.start) - self.RESERVE_S
+        return min(limit_s, left) if left >= self.MIN_CHILD_S else 0.0
+
+    def message(self) -> str:
+        return (f"not run: the grader's total time ({self.seconds:g} s) ran out before this "
+                "test's turn, after other tests of your code used their time limits; make "
+                "those finish (is there a loop that never ends?)")
 
 
 # --- turning what came back into verdicts ---------------------------------------------------------
@@ -140,6 +212,8 @@ def error_message(record: dict[str, Any], run: ChildRun) -> str:
 
 
 def missing_message(probe_id: str, run: ChildRun) -> str:
+    if run.not_run:
+        return run.not_run
     if run.rejected:
         return (f"no result for this test's probe ({probe_id}): the grader stopped reading the "
                 f"records of the process running your code at {run.rejected}; code must not "
@@ -159,20 +233,58 @@ def missing_message(probe_id: str, run: ChildRun) -> str:
     return text + (f"\nlast output:\n{tail}" if tail else "")
 
 
-def evaluate(test: GradedTest, run: ChildRun) -> tuple[str, str]:
-    """(status, message) of one test from its group's records."""
+# What the grading process runs to see whether it can build an environment that a probe may
+# skip for (``probe.Skip``), from the grader's root: only where this fails is a test skipped.
+ENVIRONMENT_CHECKS = {
+    "sawyer": "from sawyer_action_discretize import make_sawyer_reach_discrete\n"
+              "make_sawyer_reach_discrete().close()",
+    "bit_flip": "from bit_flip_env import BitFlipEnv\nBitFlipEnv(num_bits=2)",
+}
+
+
+@functools.cache
+def environment_available(name: str | None, root: Path = REPO) -> bool:
+    """Whether the grader itself can build the environment ``name``, checked once per grading
+    process (asked only when a child skipped a probe). An environment the grader does not know
+    counts as available: only the grader's own failure excuses a test."""
+    code = ENVIRONMENT_CHECKS.get(name or "")
+    if code is None:
+        return True
+    if name == "sawyer" and importlib.util.find_spec("mujoco") is None:
+        return False  # the cheap answer where MuJoCo is not installed at all
+    try:
+        done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True,
+                              env={**os.environ, "PYTHONPATH": str(root)}, timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return done.returncode == 0
+
+
+def skipped_status(record: dict[str, Any], root: Path) -> tuple[str, str]:
+    """A child's skip stands only if the grader cannot build the environment either: where the
+    grader can, the ImportError came from the submission's code, and the test fails."""
+    reason, environment = record.get("reason", ""), record.get("environment")
+    if not environment_available(environment, root):
+        return "skipped", reason
+    return "failed", (f"your code raised ImportError while the {environment or 'needed'} "
+                      f"environment was built ({reason}); the environment is available to the "
+                      "grader, so this is a failure, not a skip")
+
+
+def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> tuple[str, str]:
+    """(status, message) of one test from the records of its probes (``runs``: probe id -> the
+    child that ran it)."""
     data = {}
     for probe_id in test.probes:
+        run = runs[probe_id]
         record = run.records.get(probe_id)
         if record is None:
             return "failed", missing_message(probe_id, run)
         if record["event"] == "skipped":
-            return "skipped", record.get("reason", "")
+            return skipped_status(record, root)
         if record["event"] == "error":
             return "failed", error_message(record, run)
         data[probe_id] = record["data"]
-        if isinstance(data[probe_id], dict):  # a file the probe wrote, as read here, or None
-            data[probe_id] = {**data[probe_id], "file": run.files.get(probe_id)}
     try:
         return "passed", test.check(data)
     except CheckFailed as failure:
@@ -184,11 +296,23 @@ def evaluate(test: GradedTest, run: ChildRun) -> tuple[str, str]:
                           f"({type(error).__name__}: {error})")
 
 
-def _import_quietly(module: str) -> None:
-    try:
-        importlib.import_module(module)
-    except Exception:  # the check that needs it reports the failure
-        pass
+TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.graded_tests.relabel",
+                   "course.graded_tests.episodes", "course.graded_tests.training",
+                   "course.graded_tests.replay", "course.graded_tests.values")
+# The assignment's modules the training check runs, from the grader's root.
+TRUSTED_ROOT_MODULES = ("bit_flip_env", "replay_buffer", "q_network", "run_records")
+
+
+def import_trusted_modules(root: Path) -> None:
+    """Import every module the checks use before the first child starts, so nothing a child
+    might leave on disk is imported later; a module that fails shows again in its check."""
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    for module in (*TRUSTED_MODULES, *TRUSTED_ROOT_MODULES):
+        try:
+            importlib.import_module(module)
+        except Exception:
+            pass
 
 
 def _diff(starter: str, submitted: bytes, name: str) -> str:
@@ -210,15 +334,33 @@ def grade_submission(
     memory_limit_mb: int = DEFAULT_MEMORY_MB,
     jobs: int | None = None,
     root: Path = REPO,
+    isolation_: Isolation | str = "auto",
+    deadline_s: float | None = None,
+    protected: Sequence[Path] = (),
 ) -> report.Grading:
-    """Grade the submission at ``path``; problems with the submission become failed tests."""
+    """Grade the submission at ``path``; problems with the submission become failed tests.
+
+    Student code runs under ``isolation_`` (a mode of ``course.isolation``, or ``auto`` for the
+    strongest this machine offers; ``IsolationUnavailable`` if there is none). ``deadline_s``
+    bounds the whole grading, ``protected`` names more paths a sandbox user must not read (the
+    results' folder) besides the grader's root and the submission.
+    """
     start = time.monotonic()
+    deadline = Deadline(deadline_s, start)
+    if isinstance(isolation_, str):
+        isolation_ = isolation.choose(isolation_)
+    isolation.check_protected(isolation_, [root, Path(path), *protected])
+    import_trusted_modules(root)
     groups, tests = build_suite()
     points = load_points(points_path, tests)
     tests = select(tests, only)
     starters = reference_starters(root)
     submission: Submission = find_submission(path)
     grading = report.Grading(version=grader_version(root))
+    if not isolation_.isolated:
+        grading.notes.append(f"WARNING: {isolation_.describe()}; this grade is not to be "
+                             "trusted against a submission that attacks the grader")
+    grading.problem = submission.problem
     if submission.problem:
         grading.notes.append(submission.problem)
     else:
@@ -229,40 +371,41 @@ def grade_submission(
         grading.diffs[name] = _diff(starters[name], data, name)
         grading.changes[name] = changes_outside_regions(
             starters[name], data.decode("utf-8", errors="replace"))
+    if submission.problem:  # no grade: nothing runs, and every test fails with the one line
+        for test in tests:
+            entry = points[test.name]
+            grading.tests.append(report.TestResult(test.name, test.description, 0.0,
+                                                   float(entry["points"]), entry["visibility"],
+                                                   "failed", submission.problem))
+        grading.seconds = time.monotonic() - start
+        return grading
 
-    needed = {test.group for test in tests}
-    probe_ids = {probe_id for test in tests for probe_id in test.probes}
-    chosen_groups = [group for group in groups if group.name in needed]
+    children = split_children(groups, tests, points)
     workers = jobs or min(4, os.cpu_count() or 1)
-    if any(group.name == "train" for group in chosen_groups):
-        # The training check loads weights with torch: import it while the children run (an
-        # import error shows again in the check, as a failed test).
-        threading.Thread(target=_import_quietly, args=("torch",), daemon=True).start()
     with ThreadPoolExecutor(max_workers=workers) as pool:
         # The longest group first, so it does not start last and keep the others waiting.
-        futures = {group.name: pool.submit(run_group, group, probe_ids, root, files, starters,
-                                           time_limit_s, memory_limit_mb)
-                   for group in sorted(chosen_groups, key=lambda g: -g.time_limit_s)}
-        runs = {name: future.result() for name, future in futures.items()}
+        futures = [(child, pool.submit(run_group, child.group, child.probe_ids, root, files,
+                                       starters, time_limit_s, memory_limit_mb, isolation_,
+                                       deadline))
+                   for child in sorted(children, key=lambda c: -c.group.time_limit_s)]
+        ran = [(child, future.result()) for child, future in futures]
+    runs = {probe_id: run for child, run in ran for probe_id in child.probe_ids}
 
     for test in tests:
-        status, message = evaluate(test, runs[test.group])
+        status, message = evaluate(test, runs, root)
         entry = points[test.name]
         max_score = 0.0 if status == "skipped" else float(entry["points"])
         score = max_score if status == "passed" else 0.0
         grading.tests.append(report.TestResult(test.name, test.description, score, max_score,
                                                entry["visibility"], status, message))
-    for group in chosen_groups:
-        run = runs[group.name]
+    for child, run in sorted(ran, key=lambda pair: children.index(pair[0])):
         if run.output_bytes:
             kept = run.output[:1500]
             cut = " (only the start is kept)" if run.output_bytes > len(kept) else ""
             text = (f"Your code printed {run.output_bytes} bytes while running "
-                    f"{group.name}{cut}:\n{kept}")
+                    f"{child.name}{cut}:\n{kept}")
             # What was printed during a hidden test may tell its inputs or results.
-            public = all(points[test.name]["visibility"] == report.PUBLIC
-                         for test in tests if test.group == group.name)
-            (grading.code_output if public else grading.hidden_code_output).append(text)
+            (grading.code_output if child.public else grading.hidden_code_output).append(text)
     grading.seconds = time.monotonic() - start
     return grading
 
@@ -329,8 +472,13 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
     starters = reference_starters(options.get("root", REPO))
     term.write_starters(out / term.DIFFS, starters)
     rows = []
+    # Each submission is graded by a grading process of its own, started fresh: nothing one
+    # submission did can reach the grading of the next.
+    spawn = multiprocessing.get_context("spawn")
     for entry in chosen:
-        grading = grade_to_file(entry.path, out / entry.student / "results.json", **options)
+        with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
+            grading = pool.submit(grade_to_file, entry.path, out / entry.student / "results.json",
+                                  protected=[out, folder], **options).result()
         term.write_diffs(out / term.DIFFS / entry.student, find_submission(entry.path).files,
                          starters)
         if grading is None:
@@ -343,7 +491,8 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
                      "public_passed": public[0], "public_total": public[1],
                      "hidden_passed": hidden[0], "hidden_total": hidden[1],
                      "changed_given_code": changed_given_code(grading.changes),
-                     "problem": "; ".join(n for n in grading.notes if "not found" in n),
+                     "problem": "; ".join([*([grading.problem] if grading.problem else []),
+                                           *(n for n in grading.notes if "not found" in n)]),
                      "version": grading.version.get("version", "")})
         print(f"{entry.student}: {grading.score:g} / {grading.max_score:g}", flush=True)
     scores = out / term.SCORES_CSV
@@ -351,6 +500,19 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
                             scores)
     print(term.summarize(out), flush=True)
     return rows
+
+
+def limit_own_memory(megabytes: int) -> None:
+    """Cap this process's address space (where the OS allows it and it is not lower already)."""
+    try:
+        import resource
+    except ImportError:
+        return
+    limit = megabytes * 1024 * 1024
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY or soft > limit:
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit if hard == resource.RLIM_INFINITY
+                                                 or hard > limit else hard))
 
 
 def print_list(points_path: Path) -> int:
@@ -390,6 +552,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="wall-time limit of each child process (default: per group)")
     parser.add_argument("--memory-limit-mb", type=int, default=DEFAULT_MEMORY_MB,
                         help="address-space limit of each child process")
+    parser.add_argument("--isolation", default="auto", choices=("auto", *isolation.MODES),
+                        help="how student code is isolated (default: the strongest this machine "
+                             "offers; see course/README.md); 'none' grades unisolated, with a "
+                             "warning in every report")
+    parser.add_argument("--deadline", type=float, default=None, metavar="SECONDS",
+                        help="total time for grading one submission; tests whose turn comes "
+                             "after it fail as not run (run_autograder sets it)")
     parser.add_argument("--jobs", type=int, default=None,
                         help="child processes run at once (default: CPU count, at most 4)")
     parser.add_argument("--regrade", action="append", metavar="NAME",
@@ -397,12 +566,21 @@ def main(argv: list[str] | None = None) -> int:
                              "folder or email; repeatable) and update its rows in OUT/scores.csv "
                              "and OUT/tests.csv")
     args = parser.parse_args(argv)
+    limit_own_memory(GRADER_MEMORY_MB)
     if args.list:
         return print_list(args.points)
     if args.submission is None:
         parser.error("give a submission (or --list)")
+    try:
+        chosen = isolation.choose(args.isolation)
+    except IsolationUnavailable as problem:
+        print(f"python -m course.grade: error: {problem}", file=sys.stderr)
+        return 2
+    if not chosen.isolated:
+        print(f"WARNING: {chosen.describe()}", file=sys.stderr)
     options = {"points_path": args.points, "only": args.only, "time_limit_s": args.time_limit,
-               "memory_limit_mb": args.memory_limit_mb, "jobs": args.jobs}
+               "memory_limit_mb": args.memory_limit_mb, "jobs": args.jobs,
+               "isolation_": chosen, "deadline_s": args.deadline}
     if args.batch:
         if not args.submission.is_dir():
             parser.error(f"--batch needs a folder, got {args.submission}")
@@ -422,7 +600,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.changed_only or args.regrade:
         parser.error("--changed-only and --regrade go with --batch")
     out = args.out or Path("results.json")
-    grading = grade_to_file(args.submission, out, **options)
+    grading = grade_to_file(args.submission, out, protected=[out.resolve()], **options)
     if grading is not None:
         print(report.table(grading))
         print()

@@ -38,8 +38,9 @@ def autograder_files(root: Path = REPO) -> dict[str, tuple[bytes, int]]:
         relative = path.relative_to(COURSE)
         # Staff pages stay out: student code runs in the grader's container and could read
         # the rubric's answers to the written questions.
+        # The tooling's tests are staff material too, and grading never runs them.
         if path.is_file() and "__pycache__" not in relative.parts and path.suffix != ".pyc" \
-                and relative.parts[0] != "autograder" and path.suffix != ".md":
+                and relative.parts[0] not in ("autograder", "tests") and path.suffix != ".md":
             files[f"course/{relative.as_posix()}"] = (path.read_bytes(), 0o644)
     for script in SCRIPTS:
         files[script] = ((COURSE / "autograder" / script).read_bytes(), 0o755)

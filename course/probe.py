@@ -8,9 +8,13 @@ file descriptor and token, and the handout's starters. Before any student code i
 child reads it to the end, closes its standard input, clears ``sys.argv`` and moves the records'
 descriptor to a random number, close-on-exec. For each probe it writes a line ``{"id", "event":
 "start"}``, then ``{"id", "event": "done", "data": ...}``, ``{"id", "event": "error", "error":
-...}`` or ``{"id", "event": "skipped", "reason": ...}``, each with the token. A missing line tells
-the grader the process died or hung. Every value the student's code hands over is described as
-plain data (``describe``): type, dtype, shape and values, never pickled objects.
+...}`` or ``{"id", "event": "skipped", "reason": ..., "environment": ...}``, each with the token. A
+missing line tells the grader the process died or hung. Every value the student's code hands over
+is described as plain data (``describe``): type, dtype, shape and values, never pickled objects,
+with the kind decided by exact type. Nothing is compared or judged here, where student code could
+patch what would do it: whether an episode changed and whether a skip is excused are decided in
+the grading process, and what is read here (types, dtypes, the gradient state) is read through
+references taken before any student code is imported.
 
 This file runs apart from the grader (it is copied next to the request), so it imports only the
 standard library, NumPy, torch, gymnasium and the workspace's modules.
@@ -18,7 +22,6 @@ standard library, NumPy, torch, gymnasium and the workspace's modules.
 
 from __future__ import annotations
 
-import copy
 import importlib
 import inspect
 import json
@@ -31,7 +34,45 @@ import types
 from pathlib import Path
 from typing import Any
 
-MAX_ITEMS = 50_000  # elements of one array or items of one sequence that are described
+import numpy as np
+import torch
+
+# Trusted references, taken when probe.py starts, before any student code is imported: a
+# submission that later rebinds builtins or attributes of numpy or torch changes none of them.
+# (NumPy's ndarray and torch's TensorBase are immutable types: their methods and getters, read
+# from the type itself, cannot be replaced; torch.Tensor is a Python class and can.)
+_type, _len, _bool, _int, _float, _str = type, len, bool, int, float, str
+_issubclass, _id = issubclass, id
+_QUALNAME = type.__dict__["__qualname__"]  # the real name, whatever a metaclass defines
+_NDARRAY = np.ndarray
+_ARRAY_DTYPE = np.ndarray.dtype  # a getter of the immutable type; no subclass reaches it
+_TENSOR = torch.Tensor
+_TENSOR_BASE = torch._C.TensorBase
+_TENSOR_DTYPE = torch._C.TensorBase.dtype
+_TENSOR_DEVICE = torch._C.TensorBase.device
+_TENSOR_REQUIRES_GRAD = torch._C.TensorBase.requires_grad
+_NO_TORCH_FUNCTION = torch._C.DisableTorchFunction  # no __torch_function__ mode sees our reads
+_is_grad_enabled = torch._C.is_grad_enabled  # torch.is_grad_enabled is this builtin
+_LIST_SLICE, _TUPLE_SLICE = list.__getitem__, tuple.__getitem__
+_LIST_LEN, _TUPLE_LEN = list.__len__, tuple.__len__
+
+# The types describe knows, matched by identity (a class can fake ==, never ``is``), with names
+# fixed here: a student class named ``ndarray`` in a module named ``numpy`` is none of them.
+_KNOWN_TYPES: list[tuple[type, str, str]] = [
+    (_type(None), "none", "None"), (bool, "bool", "builtins.bool"),
+    (np.bool_, "bool", f"numpy.{np.bool_.__name__}"), (int, "int", "builtins.int"),
+    (float, "float", "builtins.float"), (str, "str", "builtins.str"),
+    (np.ndarray, "array", "numpy.ndarray"), (torch.Tensor, "tensor", "torch.Tensor"),
+    (list, "sequence", "builtins.list"), (tuple, "sequence", "builtins.tuple"),
+]
+for _code, _kind in [*((code, "int") for code in np.typecodes["AllInteger"]),
+                     *((code, "float") for code in np.typecodes["Float"])]:
+    _scalar = np.dtype(_code).type
+    _KNOWN_TYPES.append((_scalar, _kind, f"numpy.{_scalar.__name__}"))
+KNOWN_TYPES: dict[int, tuple[type, str, str]] = {_id(cls): (cls, kind, name)
+                                                 for cls, kind, name in _KNOWN_TYPES}
+
+MAX_ITEMS = 50_000  # elements of arrays and items of sequences described in one value, all told
 MAX_DEPTH = 6
 MAX_STEPS = 10_000  # env steps in one probe before the env refuses (an endless loop of steps)
 
@@ -47,51 +88,91 @@ def apply_limits(memory_limit_mb: int) -> None:
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
     file_limit = 256 * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_FSIZE, (file_limit, file_limit))
+    try:  # when a container runs out of memory, its kernel kills this process, not the grader
+        with open("/proc/self/oom_score_adj", "w") as adjust:
+            adjust.write("1000")
+    except OSError:
+        pass
 
 
 # --- describing values as plain data -------------------------------------------------------------
 
-def describe(value: Any, depth: int = 0) -> dict[str, Any]:
-    """A JSON-ready description of a value: what the grader needs to judge it, nothing live."""
-    import numpy as np
+def describe(value: Any, depth: int = 0, budget: list[int] | None = None) -> dict[str, Any]:
+    """A JSON-ready description of a value: what the grader needs to judge it, nothing live.
 
-    kind_name = f"{type(value).__module__}.{type(value).__qualname__}"
-    if value is None:
-        return {"kind": "none", "type": "None"}
-    if isinstance(value, bool | np.bool_):
-        return {"kind": "bool", "type": kind_name, "value": bool(value)}
-    if isinstance(value, int | np.integer):
-        return {"kind": "int", "type": kind_name, "value": int(value)}
-    if isinstance(value, float | np.floating):
-        return {"kind": "float", "type": kind_name, "value": float(value)}
-    if isinstance(value, str):
-        return {"kind": "str", "type": kind_name, "value": value[:200]}
-    if isinstance(value, np.ndarray):
-        return _describe_array(value, kind_name, str(value.dtype))
-    torch = sys.modules.get("torch")
-    if torch is not None and isinstance(value, torch.Tensor):
-        array = value.detach().cpu()
-        numeric = array.double() if array.is_floating_point() else array
-        return _describe_array(numeric.numpy(), kind_name, str(value.dtype).replace("torch.", ""),
-                               extra={"device": str(value.device),
-                                      "requires_grad": bool(value.requires_grad)})
-    if isinstance(value, list | tuple):
-        if depth >= MAX_DEPTH:
-            return {"kind": "other", "type": kind_name, "repr": "(nested too deep)"}
-        items = [describe(item, depth + 1) for item in value[:MAX_ITEMS]]
-        return {"kind": "sequence", "type": kind_name, "length": len(value), "items": items}
+    The kind comes from the value's exact type (``KNOWN_TYPES``); an instance of a subclass or
+    of any other type is kind "other" with the type "other:<its name>", which equals no known
+    type's name. ``budget`` counts the array elements and sequence items still to describe
+    (``MAX_ITEMS`` for one value): past it, arrays lose their values and sequences their items,
+    and the checks say the value is too long to check.
+    """
+    budget = [MAX_ITEMS] if budget is None else budget
+    cls = _type(value)
+    known = KNOWN_TYPES.get(_id(cls))
+    if known is None or known[0] is not cls:
+        return _describe_other(value, cls, depth, budget)
+    _, kind, name = known
+    if kind == "none":
+        return {"kind": "none", "type": name}
+    if kind == "bool":
+        return {"kind": "bool", "type": name, "value": _bool(value)}
+    if kind == "int":
+        return {"kind": "int", "type": name, "value": _int(value)}
+    if kind == "float":
+        return {"kind": "float", "type": name, "value": _float(value)}
+    if kind == "str":
+        return {"kind": "str", "type": name, "value": value[:200]}
+    if kind == "array":
+        return _describe_array(value, name, _str(_ARRAY_DTYPE.__get__(value)), budget)
+    if kind == "tensor":
+        with _NO_TORCH_FUNCTION():
+            array = _TENSOR_BASE.cpu(_TENSOR_BASE.detach(value))
+            numeric = _TENSOR_BASE.double(array) if _TENSOR_BASE.is_floating_point(array) \
+                else array
+            return _describe_array(
+                _TENSOR_BASE.numpy(numeric), name,
+                _str(_TENSOR_DTYPE.__get__(value)).replace("torch.", ""), budget,
+                extra={"device": _str(_TENSOR_DEVICE.__get__(value)),
+                       "requires_grad": _bool(_TENSOR_REQUIRES_GRAD.__get__(value))})
+    return _describe_sequence(value, name, list if cls is list else tuple, depth, budget)
+
+
+def _describe_sequence(value: Any, type_name: str, base: type, depth: int,
+                       budget: list[int]) -> dict[str, Any]:
+    """Items read through list's or tuple's own methods, which a subclass cannot override."""
+    if depth >= MAX_DEPTH:
+        return {"kind": "other", "type": type_name, "repr": "(nested too deep)"}
+    length = (_LIST_LEN if base is list else _TUPLE_LEN)(value)
+    head = (_LIST_SLICE if base is list else _TUPLE_SLICE)(value, slice(0, max(budget[0], 0)))
+    items = []
+    for item in head:  # an item costs one, and what it holds more: stop when the budget is spent
+        if budget[0] <= 0:
+            break
+        budget[0] -= 1
+        items.append(describe(item, depth + 1, budget))
+    return {"kind": "sequence", "type": type_name, "length": length, "items": items}
+
+
+def _describe_other(value: Any, cls: type, depth: int, budget: list[int]) -> dict[str, Any]:
+    type_name = f"other:{_QUALNAME.__get__(cls)[:100]}"
+    # A subclass of list or tuple (a namedtuple, say) is still a sequence, read through the base
+    # type's methods; its type name says it is no list.
+    for base in (list, tuple):
+        if _issubclass(cls, base):
+            return _describe_sequence(value, type_name, base, depth, budget)
     try:
         text = repr(value)[:200]
     except Exception:  # a student object whose repr fails
         text = "(no repr)"
-    return {"kind": "other", "type": kind_name, "repr": text}
+    return {"kind": "other", "type": type_name, "repr": text}
 
 
-def _describe_array(array: Any, type_name: str, dtype: str,
+def _describe_array(array: Any, type_name: str, dtype: str, budget: list[int],
                     extra: dict[str, Any] | None = None) -> dict[str, Any]:
     described = {"kind": "array", "type": type_name, "dtype": dtype, "shape": list(array.shape),
                  **(extra or {})}
-    if array.dtype.kind in "biuf" and array.size <= MAX_ITEMS:
+    if array.dtype.kind in "biuf" and array.size <= budget[0]:
+        budget[0] -= array.size
         described["values"] = array.astype(float).ravel().tolist()
     return described
 
@@ -176,21 +257,30 @@ def load(module: str, fallback_run_episode: str | None = None) -> Any:
 
 class RecordingBuffer:
     """A replay buffer that records what ``add`` was given, described at once: like the real
-    one, which copies, it keeps the values of that moment, so a caller may reuse its arrays."""
+    one, which copies, it keeps the values of that moment, so a caller may reuse its arrays.
 
-    def __init__(self) -> None:
+    Past ``max_adds`` adds it only counts them (``made``), so a flood of adds costs neither
+    process memory: the check fails, saying how many were made.
+    """
+
+    def __init__(self, max_adds: int) -> None:
         self.records: list[dict[str, Any]] = []
+        self.max_adds = max_adds
+        self.made = 0
 
     def add(self, observation: Any, action: Any, reward: Any, next_observation: Any) -> None:
-        self.records.append({"obs": describe(observation), "action": describe(action),
-                             "reward": describe(reward), "next_obs": describe(next_observation)})
+        self.made += 1
+        if self.made <= self.max_adds:
+            self.records.append({"obs": describe(observation), "action": describe(action),
+                                 "reward": describe(reward),
+                                 "next_obs": describe(next_observation)})
 
     def __len__(self) -> int:
-        return len(self.records)
+        return self.made
 
     @property
     def size(self) -> int:
-        return len(self.records)
+        return self.made
 
 
 def make_reward_function(kind: str, state_dim: int) -> Any:
@@ -217,39 +307,53 @@ def make_reward_function(kind: str, state_dim: int) -> Any:
 
 
 class Skip(Exception):
-    """The probe cannot run here (e.g. MuJoCo missing); the test is skipped, not failed."""
+    """The probe cannot run here (e.g. MuJoCo missing). The grading process decides whether the
+    test is skipped: it checks itself whether it can build ``environment``."""
+
+    def __init__(self, reason: str, environment: str) -> None:
+        super().__init__(reason)
+        self.environment = environment
+
+
+ADDS_FACTOR = 10  # a probe records at most this many times the adds a correct solution makes,
+MAX_EXTRA_ADDS = 20_000  # and at most this many more (the probes of 1000 draws make 5,000-13,000)
+
+
+def max_adds(args: dict[str, Any]) -> int:
+    """How many adds a relabel probe records: a generous margin over what is expected, small
+    enough that the grading process reads the records of a flood in a few hundred MB at most."""
+    copies = {"no_hindsight": 0, "final": 1}.get(args["her_type"], args["num_relabeled"])
+    expected = len(args["actions"]) * (1 + max(int(copies), 1))
+    return min(ADDS_FACTOR * expected, expected + MAX_EXTRA_ADDS)
 
 
 # --- the probes --------------------------------------------------------------------------------
 
 def probe_relabel(args: dict[str, Any], request: dict[str, Any]) -> dict[str, Any]:
     """update_replay_buffer on an episode built like run_episode builds one."""
-    import numpy as np
-
     states = [np.array(state, dtype=np.float32) for state in args["states"]]
     goal = np.array(args["goal"], dtype=np.float32)
     # As run_episode does: next_state of step t is the state of step t + 1 (the same object), and
     # every transition holds the same goal array.
     episode = [(states[t], int(args["actions"][t]), float(args["rewards"][t]), states[t + 1], goal)
                for t in range(len(args["actions"]))]
-    before = copy.deepcopy(episode)
+    # Described before and after the call; the grading process compares the two descriptions
+    # (no comparison runs here, where student code could patch it).
+    before = describe(episode)
     try:
         reward_function = make_reward_function(args["reward"], len(goal))
     except ImportError as error:
-        raise Skip(f"{args['reward']} environment unavailable: {error}") from None
+        raise Skip(f"{args['reward']} environment unavailable: {error}", args["reward"]) from None
     trainer = load("trainer", request["starters"].get("run_episode.py"))
     her_type = trainer.HERType(args["her_type"]) if args["as_enum"] else args["her_type"]
-    buffer = RecordingBuffer()
+    buffer = RecordingBuffer(max_adds(args))
     function = trainer.update_replay_buffer
     try:
         function(buffer, episode, her_type, reward_function, args["num_relabeled"])
     except BaseException as error:
         raise StudentError(describe_error(error, function)) from None
-    unchanged = len(episode) == len(before) and all(
-        len(now) == len(then) and all(np.array_equal(a, b) for a, b in zip(now, then, strict=True))
-        for now, then in zip(episode, before, strict=True)
-    )
-    return {"adds": buffer.records, "episode_unchanged": bool(unchanged)}
+    return {"adds": buffer.records, "adds_made": buffer.made, "max_adds": buffer.max_adds,
+            "episode_before": before, "episode_after": describe(episode)}
 
 
 class StudentError(Exception):
@@ -338,20 +442,26 @@ def make_recording_env(inner: Any, timeline: list[dict[str, Any]]) -> Any:
 def make_linear_q(weights: list[list[float]], bias: list[float],
                   timeline: list[dict[str, Any]]) -> Any:
     """Q(x) = W x + b, a torch module that logs each input it is given on ``timeline``."""
-    import torch
     from torch import nn
 
     class LinearQ(nn.Module):
         def __init__(self) -> None:
             super().__init__()
+            self.calls = 0
             self.linear = nn.Linear(len(weights[0]), len(weights))
             with torch.no_grad():
                 self.linear.weight.copy_(torch.tensor(weights, dtype=torch.float32))
                 self.linear.bias.copy_(torch.tensor(bias, dtype=torch.float32))
 
         def forward(self, x: Any) -> Any:
+            self.calls += 1
+            if self.calls > MAX_STEPS:  # the timeline stays bounded, as the env's steps do
+                raise RuntimeError(f"q_net was called more than {MAX_STEPS} times in one probe: "
+                                   "call it once per step")
+            # The gradient state as torch holds it, read by the function taken at start (a
+            # patched torch.is_grad_enabled changes nothing).
             timeline.append({"event": "forward", "input": describe(x),
-                             "grad_enabled": torch.is_grad_enabled()})
+                             "grad_enabled": _bool(_is_grad_enabled())})
             return self.linear(x)
 
     return LinearQ()
@@ -382,6 +492,116 @@ def probe_run_episode(args: dict[str, Any], request: dict[str, Any]) -> dict[str
     return {"returned": returned, "timeline": timeline}
 
 
+def flat_values(value: Any, limit: int) -> list[float] | None:
+    """A value of training as a flat list of floats, compact where ``describe`` is verbose (the
+    training record holds some 30,000 values); None marks one that is no array of numbers or
+    holds more than ``limit`` of them."""
+    import numpy as np
+
+    try:
+        torch = sys.modules.get("torch")
+        if torch is not None and isinstance(value, torch.Tensor):
+            value = value.detach().cpu()
+        array = np.asarray(value, dtype=np.float64)
+        if array.size > limit:
+            return None
+        return array.ravel().tolist()
+    except Exception:  # a student object that is no array of numbers
+        return None
+
+
+class TrainingRecorder:
+    """What the student's two functions hand the given ``train``, in order, as plain numbers:
+    each episode ``run_episode`` returns and each ``add`` that ``update_replay_buffer`` makes.
+    The grading process checks them against its own environment and replays them (see
+    ``graded_tests.replay``). Past ``max_episodes`` episodes or ``max_adds`` adds it stops
+    recording and says so in ``too_many``; a value of over ``max_values`` numbers is recorded as
+    None, so the record stays a few MB whatever the student's code returns."""
+
+    def __init__(self, max_episodes: int, max_adds: int, max_values: int) -> None:
+        self.max_episodes = max_episodes
+        self.max_adds = max_adds
+        self.max_values = max_values
+        self.episodes: list[dict[str, Any] | None] = []
+        self.updates: list[list[list[list[float] | None]]] = []  # the adds of each call
+        self.adds = 0
+        self.outside_adds = 0  # adds through a buffer whose update_replay_buffer call returned
+        self.too_many: str | None = None
+
+    def episode(self, value: Any, steps_per_episode: int) -> None:
+        """Records the transitions of one value run_episode returned (None: not a sequence)."""
+        if self.too_many:
+            return
+        if len(self.episodes) >= self.max_episodes:
+            self.too_many = "episodes"
+            return
+        try:
+            experience = value[0]
+            length = len(experience)
+            # One transition past steps_per_episode is enough to show that there were too many.
+            steps = [self._transition(experience[t])
+                     for t in range(min(length, steps_per_episode + 1))]
+        except Exception:  # no (episode_experience, ...) sequence of transitions
+            self.episodes.append(None)
+            return
+        self.episodes.append({"length": length, "steps": steps})
+
+    def _transition(self, transition: Any) -> list[list[float] | None] | None:
+        try:
+            state, action, reward, next_state, goal = transition
+        except Exception:  # not five values
+            return None
+        return [flat_values(x, self.max_values) for x in (state, action, reward, next_state, goal)]
+
+    def buffer(self, inner: Any) -> RecordingForwarder:
+        """The buffer handed to one call of update_replay_buffer, recording its adds."""
+        self.updates.append([])
+        return RecordingForwarder(inner, self, self.updates[-1])
+
+    def add(self, adds: list[Any], values: tuple[Any, Any, Any, Any]) -> None:
+        if self.too_many:
+            return
+        if self.adds >= self.max_adds:
+            self.too_many = "adds"
+            return
+        self.adds += 1
+        adds.append([flat_values(x, self.max_values) for x in values])
+
+    def data(self) -> dict[str, Any]:
+        return {"episodes": self.episodes, "updates": self.updates, "too_many": self.too_many,
+                "outside_adds": self.outside_adds,
+                "limits": {"episodes": self.max_episodes, "adds": self.max_adds,
+                           "values": self.max_values}}
+
+
+class RecordingForwarder:
+    """The real replay buffer behind a recorder: each ``add`` is recorded, with the values of
+    that moment, then forwarded, so the child's training goes on as the student's code wants."""
+
+    def __init__(self, inner: Any, recorder: TrainingRecorder, adds: list[Any]) -> None:
+        self._inner = inner
+        self._recorder = recorder
+        self._adds: list[Any] | None = adds  # None once update_replay_buffer has returned
+
+    def add(self, observation: Any, action: Any, reward: Any, next_observation: Any) -> None:
+        if self._adds is None:
+            self._recorder.outside_adds += 1
+        else:
+            self._recorder.add(self._adds, (observation, action, reward, next_observation))
+        self._inner.add(observation, action, reward, next_observation)
+
+    def close(self) -> None:
+        self._adds = None
+
+    def __len__(self) -> int:
+        return len(self._inner)
+
+    def __getattr__(self, name: str) -> Any:  # size, capacity, obs_dim, ... of the real buffer
+        if name.startswith("_"):  # also _inner itself, on a copy made without __init__
+            raise AttributeError(name)
+        return getattr(self._inner, name)
+
+
 def given_trainer(starters: dict[str, str]) -> Any:
     """The handout's trainer.py as a module of its own, made before any student code is imported.
 
@@ -401,15 +621,17 @@ def given_trainer(starters: dict[str, str]) -> Any:
 
 def probe_train(args: dict[str, Any], request: dict[str, Any]) -> dict[str, Any]:
     """The handout's ``train`` on bit flipping, with the student's ``update_replay_buffer`` and
-    ``run_episode``: the trained Q-network's weights go to ``args["weights_file"]``, for the
-    grading process to evaluate. The success rates of training are reported as context only."""
-    import torch
-
+    ``run_episode``, recording every episode run_episode returns and every add update_replay_buffer
+    makes (``TrainingRecorder``): the grading process checks them and trains its own network from
+    them, so nothing of this process's network is graded. The success rates of training are
+    reported as context only."""
     given = request["given_trainer"]
     env = request["given_env"](args["num_bits"])  # BitFlipEnv, taken before student code ran
     episode_module = load("run_episode")
     student = load("trainer", request["starters"].get("run_episode.py"))
     relabel = student.update_replay_buffer
+    collect = episode_module.run_episode
+    recorder = TrainingRecorder(args["max_episodes"], args["max_adds"], args["max_values"])
 
     def update_replay_buffer(replay_buffer: Any, episode_experience: Any, her_type: Any,
                              env_reward_function: Any, num_relabeled: int = 4) -> None:
@@ -418,21 +640,29 @@ def probe_train(args: dict[str, Any], request: dict[str, Any]) -> dict[str, Any]
             her_type = student.HERType(her_type.value)
         except Exception:  # no usable HERType in the submission: the given enum's member
             pass
-        relabel(replay_buffer, episode_experience, her_type, env_reward_function, num_relabeled)
+        buffer = recorder.buffer(replay_buffer)
+        try:
+            relabel(buffer, episode_experience, her_type, env_reward_function, num_relabeled)
+        finally:
+            buffer.close()
+
+    def run_episode(env: Any, q_net: Any, steps_per_episode: int) -> Any:
+        value = collect(env, q_net, steps_per_episode)
+        recorder.episode(value, steps_per_episode)
+        return value
 
     given.update_replay_buffer = update_replay_buffer
-    given.run_episode = episode_module.run_episode
+    given.run_episode = run_episode
     with tempfile.TemporaryDirectory(dir=".") as run_dir:
         try:
             result = given.train(env, run_dir, num_epochs=args["num_epochs"],
                                  her_type=args["her_type"], steps_per_episode=args["num_bits"],
-                                 seed=args["seed"], progress=False)
+                                 num_episodes=args["num_episodes"], seed=args["seed"],
+                                 progress=False)
         except BaseException as error:
             raise StudentError(describe_error(error)) from None
-    weights = {name: tensor.detach().cpu().clone()
-               for name, tensor in result.q_net.state_dict().items()}
-    torch.save(weights, args["weights_file"])
-    return {"success_rates": [float(stats.success_rate) for stats in result.history]}
+    return {"success_rates": [float(stats.success_rate) for stats in result.history],
+            **recorder.data()}
 
 
 PROBES = {"relabel": probe_relabel, "run_episode": probe_run_episode, "train": probe_train}
@@ -491,7 +721,8 @@ def main() -> None:
         except StudentError as failure:
             emit({"id": probe["id"], "event": "error", "phase": "call", "error": failure.details})
         except Skip as skip:
-            emit({"id": probe["id"], "event": "skipped", "reason": str(skip)})
+            emit({"id": probe["id"], "event": "skipped", "reason": str(skip),
+                  "environment": skip.environment})
         except MemoryError as error:
             emit({"id": probe["id"], "event": "error", "phase": "call",
                   "error": describe_error(error)})

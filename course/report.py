@@ -73,6 +73,7 @@ def parse_test_output(output: str) -> tuple[str, str]:
 class Grading:
     tests: list[TestResult] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # about the submission: files chosen, missing
+    problem: str | None = None  # why the submission got no grade (unreadable, not UTF-8)
     diffs: dict[str, str] = field(default_factory=dict)  # file name -> diff against the starter
     # file name -> its top-level statements that differ outside the regions (None: not parsed)
     changes: dict[str, list[Change] | None] = field(default_factory=dict)
@@ -112,19 +113,29 @@ def public_summary(grading: Grading) -> str:
 
 
 def changes_note(grading: Grading) -> str | None:
-    """The note for the student on what differs from the handout outside the TODO regions."""
-    lines = []
+    """The note for the student on what differs from the handout outside the TODO regions: edits
+    of given code (which the grader does not run) with a warning, helpers added without one."""
+    edits, helpers = [], []
     for name, changes in grading.changes.items():
         if changes is None:
-            lines.append(f"- {name}: could not be compared (it is not valid Python)")
-        elif changes:
-            lines.append(f"- {name}: " + "; ".join(str(change) for change in changes))
-    if not lines:
-        return None
-    return ("Changes outside the TODO regions: the grader runs the handout's given code (train, "
-            "td_targets, optimize_q_network, HERType, ...), so changes to it are not graded; "
-            "update_replay_buffer and run_episode are graded as you wrote them, given lines "
-            "included, and helpers you added work where they call them.\n" + "\n".join(lines))
+            edits.append(f"- {name}: could not be compared (it is not valid Python)")
+            continue
+        given = [str(change) for change in changes if change.given]
+        added = [str(change) for change in changes if not change.given]
+        if given:
+            edits.append(f"- {name}: " + "; ".join(given))
+        if added:
+            helpers.append(f"- {name}: " + "; ".join(added))
+    parts = []
+    if edits:
+        parts.append("Changes outside the TODO regions: the grader runs the handout's given code "
+                     "(train, td_targets, optimize_q_network, HERType, ...), so changes to it are "
+                     "not graded; update_replay_buffer and run_episode are graded as you wrote "
+                     "them, given lines included.\n" + "\n".join(edits))
+    if helpers:
+        parts.append("Helpers you added (fine: your functions may call them):\n"
+                     + "\n".join(helpers))
+    return "\n\n".join(parts) or None
 
 
 def summary(grading: Grading) -> str:

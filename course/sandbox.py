@@ -1,9 +1,11 @@
-"""Run probes of student code in a child process with a wall-time and a memory limit.
+"""Run probes of student code in a sandboxed child process with a wall-time and a memory limit.
 
-The child is ``probe.py`` in a fresh interpreter, working in the submission's workspace. It gets
-its own session, so on timeout the whole process group it may have spawned is killed. Its output
-(the student's prints) is read through a pipe as it comes and only the first ``OUTPUT_CAP`` bytes
-are kept, so a flood of output neither blocks the child nor fills memory.
+The child is ``probe.py`` in a fresh interpreter, working in the submission's workspace, in the
+isolation ``course/isolation.py`` chose: its own namespaces and a dedicated user where the
+machine allows, so it sees neither the grader's files nor the network. Its output (the student's
+prints) is read through a pipe as it comes and only the first ``OUTPUT_CAP`` bytes are kept, so
+a flood of output neither blocks the child nor fills memory. When the child ends, or its time is
+up, every process it started is killed (``isolation.sweep``) before anything it wrote is read.
 
 The request goes to the child on its standard input, which it reads to the end before any student
 code is imported; nothing of it is on the command line or on disk. The records come back through
@@ -11,9 +13,9 @@ an inherited file descriptor of a file that is already deleted (``tempfile.Tempo
 has no path that student code could find and write, and the child moves it to a random
 descriptor number, close-on-exec, before importing student code. Every record carries a random
 token of this run, and ``run_probes`` accepts a record only for a probe the request asked for, in
-the order asked, once. Nothing from the child is trusted to say whether a test passed: the
-records are data that the checks judge, and what can be recomputed here is (see
-``graded_tests.training``).
+the order asked, once, and reads at most ``RECORDS_CAP`` bytes of them. Nothing from the child is
+trusted to say whether a test passed: the records are data that the checks judge, and what can be
+recomputed here is (see ``graded_tests.training``).
 """
 
 from __future__ import annotations
@@ -32,9 +34,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from course import isolation
+from course.isolation import Isolation
+
 PROBE_SCRIPT = Path(__file__).resolve().parent / "probe.py"
 OUTPUT_CAP = 20_000  # bytes of the child's stdout and stderr kept for the report
-FILE_CAP = 64 * 1024 * 1024  # bytes of a file a probe writes (trained weights) read back
+RECORDS_CAP = 32 * 1024 * 1024  # bytes of records read back from one child
+LAUNCH_FAILED = 125  # launcher.py's exit status when the sandbox could not be built
 
 
 @dataclass
@@ -51,7 +57,7 @@ class ChildRun:
     time_limit_s: float = 0.0
     memory_limit_mb: int = 0
     rejected: str | None = None  # why records stopped being accepted (out of order, forged)
-    files: dict[str, bytes] = field(default_factory=dict)  # probe id -> the file it wrote
+    not_run: str | None = None  # why the child was never started (the total deadline)
 
 
 class _CappedReader(threading.Thread):
@@ -80,23 +86,6 @@ def _kill_group(process: subprocess.Popen) -> None:
             process.kill()
     except (ProcessLookupError, PermissionError):
         pass
-
-
-def child_environment(workspace: Path) -> dict[str, str]:
-    env = dict(os.environ)
-    for name in list(env):
-        if name.startswith(("PYTEST", "COV_")):
-            del env[name]
-    env.update(
-        PYTHONPATH=str(workspace),  # the student's modules and the reference's, nothing else
-        PYTHONHASHSEED="0",
-        PYTHONDONTWRITEBYTECODE="1",
-        PYTHONUNBUFFERED="1",
-        OMP_NUM_THREADS="1",  # small networks run no faster on more threads; fewer is lighter
-        MKL_NUM_THREADS="1",
-        MPLBACKEND="Agg",
-    )
-    return env
 
 
 def accept_records(lines: list[bytes], probe_ids: list[str], token: str, run: ChildRun) -> None:
@@ -131,65 +120,114 @@ def accept_records(lines: list[bytes], probe_ids: list[str], token: str, run: Ch
             open_probe = None
 
 
-def read_files(workspace: Path, names: dict[str, str], cap: int = FILE_CAP) -> dict[str, bytes]:
-    """probe id -> the bytes of the file it was asked to write in the workspace, if written."""
-    found = {}
-    for probe_id, name in names.items():
-        path = workspace / name
-        if path.is_file() and not path.is_symlink() and path.stat().st_size <= cap:
-            found[probe_id] = path.read_bytes()
-    return found
+class SandboxFailed(Exception):
+    """The sandbox itself could not start: a fault of the grading machine, not of the code."""
+
+
+def _start(isolation_: Isolation, private: Path, workspace: Path, slot: int,
+           records_fd: int) -> subprocess.Popen:
+    """Start the probe in ``workspace`` as ``isolation_`` says, its stdin and stdout piped."""
+    probe_folder = private / "probe"
+    probe_folder.mkdir()
+    shutil.copyfile(PROBE_SCRIPT, probe_folder / "probe.py")
+    os.chmod(private, 0o711)  # the sandbox user may pass through, not list
+    os.chmod(probe_folder, 0o755)
+    options: dict[str, Any] = dict(stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, start_new_session=True,
+                                   pass_fds=(records_fd,))
+    if isolation_.uses_namespaces:
+        root = private / "root"
+        root.mkdir()
+        plan_file = private / "plan.json"
+        plan_file.write_text(json.dumps(isolation.plan(
+            isolation_, root=root, probe_folder=probe_folder, workspace=workspace, slot=slot)))
+        os.chmod(plan_file, 0o600)
+        return subprocess.Popen(isolation.command(isolation_, plan_file), cwd="/",
+                                env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")}, **options)
+    tmp = workspace / ".tmp"
+    tmp.mkdir(exist_ok=True)
+    isolation.prepare_workspace(isolation_, workspace, slot)
+    if isolation_.drops_user:
+        uid = isolation.sandbox_uid(slot)
+        options.update(user=uid, group=uid, extra_groups=[], umask=0o077)
+    # The script runs from its own folder, so the child's sys.path holds the workspace and
+    # that folder only, never the grader's modules.
+    return subprocess.Popen([sys.executable, str(probe_folder / "probe.py")], cwd=workspace,
+                            env=isolation.child_environment(isolation_, str(workspace),
+                                                            str(tmp)), **options)
 
 
 def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: float,
-               memory_limit_mb: int, starters: dict[str, str] | None = None) -> ChildRun:
-    """Run ``probes`` (``{"id", "kind", "args", "seed"}``) in one child process in ``workspace``.
+               memory_limit_mb: int, starters: dict[str, str] | None = None,
+               isolation_: Isolation | None = None) -> ChildRun:
+    """Run ``probes`` (``{"id", "kind", "args", "seed"}``) in one sandboxed child process in
+    ``workspace``, under ``isolation_`` (by default the strongest this machine offers).
 
     ``starters`` holds the handout's text of the student files: the child builds the given code
     (``train``) from it and stands the starter in for a run_episode.py that does not import.
     """
+    isolation_ = isolation_ or default_isolation()
     run = ChildRun(time_limit_s=time_limit_s, memory_limit_mb=memory_limit_mb)
     token = secrets.token_hex(16)
-    with tempfile.TemporaryDirectory(prefix="probe-") as private, \
-            tempfile.TemporaryFile(prefix="records-") as records:
-        # The script runs from its own folder, so the child's sys.path holds the workspace and
-        # this folder only, never the grader's modules.
-        script = Path(private) / "probe.py"
-        shutil.copyfile(PROBE_SCRIPT, script)
-        request = {"probes": probes, "memory_limit_mb": memory_limit_mb, "token": token,
-                   "records_fd": records.fileno(), "starters": starters or {}}
+    slot = isolation.SLOTS.take()
+    uid = isolation.sandbox_uid(slot) if isolation_.drops_user else None
+    try:
+        with tempfile.TemporaryDirectory(prefix="probe-") as private, \
+                tempfile.TemporaryFile(prefix="records-") as records:
+            if isolation_.uses_namespaces:
+                isolation.prepare_workspace(isolation_, workspace, slot)
+            request = {"probes": probes, "memory_limit_mb": memory_limit_mb, "token": token,
+                       "records_fd": records.fileno(), "starters": starters or {}}
+            start = time.monotonic()
+            process = _start(isolation_, Path(private), workspace, slot, records.fileno())
+            namespace = (isolation.namespace_of_child(process.pid)
+                         if isolation_.uses_namespaces else None)
+            reader = _CappedReader(process.stdout, OUTPUT_CAP)
+            reader.start()
+            try:
+                process.stdin.write(json.dumps(request).encode("utf-8"))
+                process.stdin.close()
+            except OSError:  # the child died before reading its request: its status says why
+                pass
+            try:
+                run.returncode = process.wait(timeout=time_limit_s)
+            except subprocess.TimeoutExpired:
+                run.timed_out = True
+            # Also after a normal exit: nothing the student's code started may outlive it.
+            _kill_group(process)
+            if run.timed_out:
+                run.returncode = process.wait()
+            survivors = isolation.sweep(uid, namespace)
+            run.seconds = time.monotonic() - start
+            reader.join(timeout=5)  # every writer is dead now, so the pipe is at its end
+            process.stdout.close()
+            run.output = reader.kept.decode("utf-8", errors="replace")
+            run.output_bytes = reader.total
+            if survivors:
+                raise SandboxFailed(f"processes {survivors} of the sandbox would not die")
 
-        start = time.monotonic()
-        process = subprocess.Popen(
-            [sys.executable, str(script)], cwd=workspace, env=child_environment(workspace),
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            start_new_session=True, pass_fds=(records.fileno(),),
-        )
-        reader = _CappedReader(process.stdout, OUTPUT_CAP)
-        reader.start()
-        try:
-            process.stdin.write(json.dumps(request).encode("utf-8"))
-            process.stdin.close()
-        except OSError:  # the child died before reading its request: its exit status says why
-            pass
-        try:
-            run.returncode = process.wait(timeout=time_limit_s)
-        except subprocess.TimeoutExpired:
-            run.timed_out = True
-        # Also after a normal exit: nothing the student's code started may outlive the probe.
-        _kill_group(process)
-        if run.timed_out:
-            run.returncode = process.wait()
-        run.seconds = time.monotonic() - start
-        reader.join(timeout=5)  # a grandchild that left the session might hold the pipe open
-        process.stdout.close()
-        run.output = reader.kept.decode("utf-8", errors="replace")
-        run.output_bytes = reader.total
-
-        records.seek(0)
-        accept_records(records.read().splitlines(), [probe["id"] for probe in probes], token,
-                       run)
-        run.files = read_files(workspace, {probe["id"]: probe["args"]["weights_file"]
-                                           for probe in probes
-                                           if "weights_file" in probe.get("args", {})})
+            records.seek(0)
+            data = records.read(RECORDS_CAP + 1)
+            capped = len(data) > RECORDS_CAP
+            accept_records(data[:RECORDS_CAP].splitlines(), [probe["id"] for probe in probes],
+                           token, run)
+            if capped and run.rejected is None:
+                run.rejected = (f"more than {RECORDS_CAP // (1024 * 1024)} MB of records, the "
+                                "most the grader reads from one process")
+            if run.returncode == LAUNCH_FAILED and not run.started:  # no student code ran
+                raise SandboxFailed(run.output.strip()[-500:] or "the sandbox did not start")
+    finally:
+        if uid is not None:
+            isolation.remove_files_of(uid)
+        isolation.SLOTS.give_back(slot)
     return run
+
+
+_DEFAULT: list[Isolation] = []
+
+
+def default_isolation() -> Isolation:
+    """The strongest isolation this machine offers, chosen once per process."""
+    if not _DEFAULT:
+        _DEFAULT.append(isolation.choose("auto"))
+    return _DEFAULT[0]

@@ -9,8 +9,11 @@ straight from the zip, so paths inside it cannot point anywhere else.
 
 from __future__ import annotations
 
+import codecs
+import io
 import os
 import stat
+import tokenize
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -100,6 +103,26 @@ def _from_folder(path: Path, submission: Submission) -> None:
         submission.chosen[name] = chosen
 
 
+def source_problem(name: str, data: bytes) -> str | None:
+    """Why a submitted file is not graded, or None: Python must read it as the UTF-8 text that
+    the diffs show. A PEP 263 coding comment naming another encoding (utf-7 can hide code in
+    what reads as a comment) or bytes that are not UTF-8 mean no grade."""
+    try:
+        declared, _ = tokenize.detect_encoding(io.BytesIO(data).readline)
+    except SyntaxError as error:  # an unknown encoding, or a first line that is not UTF-8
+        return f"{name} cannot be read as Python source ({error}); save it as UTF-8: not graded"
+    if codecs.lookup(declared).name not in ("utf-8", "utf-8-sig"):
+        return (f"{name} declares the encoding {declared!r} in a coding comment on its first "
+                "two lines; the grader accepts only UTF-8 source (remove the comment or make it "
+                "utf-8): not graded")
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        return (f"{name} is not valid UTF-8 (byte {data[error.start]:#04x} at offset "
+                f"{error.start}); save it as UTF-8: not graded")
+    return None
+
+
 def find_submission(path: Path) -> Submission:
     """The student's two files in ``path`` (a zip or a folder), with notes on what was chosen."""
     submission = Submission()
@@ -111,4 +134,6 @@ def find_submission(path: Path) -> Submission:
         submission.problem = f"{path.name} is neither a zip nor a folder"
     else:
         submission.problem = f"{path} does not exist"
+    for name, data in submission.files.items():
+        submission.problem = submission.problem or source_problem(name, data)
     return submission

@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import sys
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -176,6 +176,14 @@ def parse(data: dict[str, Any], args: dict[str, Any]) -> list[Stored]:
     states = np.array(args["states"], dtype=np.float64)
     goal = np.array(args["goal"], dtype=np.float64)
     num_steps, dim = len(args["actions"]), states.shape[1]
+    made = data["adds_made"]
+    if made > len(data["adds"]):  # the probe stopped recording at its limit
+        copies = {"no_hindsight": 0, "final": 1}.get(args["her_type"], args["num_relabeled"])
+        raise CheckFailed(
+            f"update_replay_buffer added {made} transitions; at most {data['max_adds']} are "
+            f"expected (a correct solution adds {num_steps * (1 + copies)} for an episode of "
+            f"{num_steps} steps with her_type '{args['her_type']}' and num_relabeled="
+            f"{args['num_relabeled']}), so the grader stopped recording them")
     step_of = {(_key(states[t]), _key(states[t + 1])): t for t in range(num_steps)}
     next_state_of = {_key(states[t + 1]): t for t in range(num_steps)}
     stored = []
@@ -290,7 +298,8 @@ def check_rewards(stored: list[Stored], args: dict[str, Any]) -> None:
 
 
 def check_unchanged(data: dict[str, Any]) -> None:
-    if not data["episode_unchanged"]:
+    # The child described the episode before and after the call; they are compared here.
+    if data["episode_before"] != data["episode_after"]:
         raise CheckFailed("update_replay_buffer changed episode_experience (an array of it was "
                           "written to, or the list itself changed); the rule is to leave it "
                           "unchanged: copy before modifying")
@@ -443,11 +452,18 @@ def build() -> tuple[list[Group], list[GradedTest]]:
                                       sawyer_episode(probe_rng(f"sawyer/{her_type}"), 8),
                                       her_type, 4, seed=21) for her_type in STRATEGIES}
     plain = _distance_probe("no_hindsight/basic", 6, 3, "no_hindsight", 4)
-    envs = Group("relabel_envs", (*bit_flip.values(), *sawyer.values(), plain), TIME_LIMIT_S)
-    groups.append(envs)
+    # A strategy's env probes run with its other probes, so a hang or a crash in one strategy
+    # costs only that strategy's tests; no_hindsight (given code) has a group of its own.
+    by_strategy = {group.name: group for group in groups}
+    for her_type in STRATEGIES:
+        name = f"relabel_{her_type}"
+        by_strategy[name] = replace(by_strategy[name], probes=(
+            *by_strategy[name].probes, bit_flip[her_type], sawyer[her_type]))
+    groups = [*by_strategy.values(), Group("relabel_no_hindsight", (plain,), TIME_LIMIT_S)]
 
     def env_test(name: str, description: str, probe: Probe) -> GradedTest:
-        return GradedTest(name, description, envs.name, (probe.id,),
+        group = next(group.name for group in groups if probe in group.probes)
+        return GradedTest(name, description, group, (probe.id,),
                           make_check({probe.id: probe}, ("copies", "goal", "reward")))
 
     # One test per strategy and environment, so a strategy's points depend on it alone.
@@ -459,7 +475,7 @@ def build() -> tuple[list[Group], list[GradedTest]]:
                               "reach episode: relabeled rewards come from the Sawyer env's "
                               "compute_reward", sawyer[her_type]))
     tests.append(GradedTest("no_hindsight.unchanged", "no_hindsight stores each transition once, "
-                            "as it happened (given code)", envs.name, (plain.id,),
+                            "as it happened (given code)", "relabel_no_hindsight", (plain.id,),
                             make_check({plain.id: plain}, ("copies", "originals", "unchanged"))))
     # The report lists a strategy's tests together.
     order = {her_type: k for k, her_type in enumerate(STRATEGIES)}

@@ -1,12 +1,17 @@
 """Graded test of the whole loop: the handout's ``train`` with the student's two functions learns
-bit flipping, as the grading process measures on the trained network.
+bit flipping, judged on a network that the grading process trains itself from verified records.
 
 The child runs the handout's own ``train`` (built from the starter, not the submitted file's; see
 ``probe.probe_train``) with the submission's ``update_replay_buffer`` and ``run_episode``, and
-saves the trained Q-network's weights. The verdict comes from here: the weights are loaded with
-``torch.load(..., weights_only=True)`` (no pickled code runs), their shapes checked, and the
-network's greedy policy run on this process's own ``BitFlipEnv`` from the grader's files, with
-seeds the child never used, for ``EVAL_EPISODES`` episodes. The success rates that the child
+records every episode run_episode returns and every ``replay_buffer.add`` update_replay_buffer
+makes. Nothing of the child's network is graded. Here the given ``train`` of the grader's own
+``trainer.py`` runs again on the grader's own ``BitFlipEnv``, with the same arguments, fed the
+records (``replay.replay_training``): each episode is checked against the env (same start and
+goal, greedy actions of this network, the env's rewards and next states, stopping when the
+episode ends), each add checked to be a transition of the episode just returned or a copy of one
+relabeled with a state of that episode, and the updates replayed from those adds. For honest code
+the two runs are bit-identical. That network's greedy policy is then run on the grader's env,
+with seeds the child never used, for ``EVAL_EPISODES`` episodes. The success rates that the child
 reports from training are only shown beside it.
 
 HER final on 6 bits reaches full success well within 100 epochs with the reference (the public
@@ -16,7 +21,6 @@ relabeling draws no random numbers, so a correct solution learns exactly as the 
 
 from __future__ import annotations
 
-import io
 import math
 import sys
 from pathlib import Path
@@ -25,51 +29,28 @@ from typing import Any
 import numpy as np
 
 from course.graded_tests import CheckFailed, GradedTest, Group, Probe
+from course.graded_tests.replay import replay_training
 
 TIME_LIMIT_S = 180.0
 NUM_EPOCHS = 100
 NUM_BITS = 6
-HIDDEN_DIM = 256  # the given train's default width of the Q-network
+NUM_EPISODES = 16  # episodes per epoch, the given train's default
+HER_TYPE = "final"
+SEED = 42  # of training, in the child and in the grader's replay alike
+# Records kept of the child's training: every episode train asks for, and 4 times the adds of a
+# correct 'final' relabeling (an original and a copy of each of at most NUM_BITS steps).
+MAX_EPISODES = NUM_EPOCHS * NUM_EPISODES
+MAX_ADDS = 4 * 2 * NUM_BITS * MAX_EPISODES
+MAX_VALUES = 2 * NUM_BITS  # numbers of the longest value an honest record holds: an observation
 EVAL_EPISODES = 1000  # the standard error of a rate near 0.95 is then under 0.01
 EVAL_SEED = 20_251_216  # not the training seed (42): start states and goals the child never drew
 PASS_RATE = 0.9  # the reference's greedy policy succeeds in every episode; chance is far below
-WEIGHTS_FILE = "graded-q-network.pt"
 REFERENCE_ROOT = Path(__file__).resolve().parents[2]
 # The public test that mirrors the graded one (see GradedTest.public_twins).
 PUBLIC_TWINS: dict[str, tuple[str, ...]] = {
     "train.six_bits_final":
         ("tests/test_training.py::test_six_bits_with_final_reaches_full_success_within_100_epochs",),
 }
-
-
-def load_weights(data: Any, num_bits: int) -> dict[str, np.ndarray]:
-    """The four arrays of the given ``QNetwork`` from the saved bytes; raises ``CheckFailed``."""
-    import torch
-
-    if not isinstance(data, bytes):
-        raise CheckFailed("the trained Q-network's weights were not saved, so the grader could "
-                          "not evaluate what training learned")
-    try:
-        # weights_only: tensors and plain containers only, never pickled code of the submission
-        loaded = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-    except Exception as error:
-        raise CheckFailed(f"the trained Q-network's weights could not be read ({error})") from None
-    shapes = {"hidden.weight": (HIDDEN_DIM, 2 * num_bits), "hidden.bias": (HIDDEN_DIM,),
-              "output.weight": (num_bits, HIDDEN_DIM), "output.bias": (num_bits,)}
-    if not isinstance(loaded, dict) or set(loaded) != set(shapes):
-        raise CheckFailed(f"the trained weights are not those of the given QNetwork "
-                          f"(expected {sorted(shapes)})")
-    arrays = {}
-    for name, shape in shapes.items():
-        tensor = loaded[name]
-        if not isinstance(tensor, torch.Tensor) or tuple(tensor.shape) != shape \
-                or tensor.dtype != torch.float32:
-            raise CheckFailed(f"the trained weight {name} should be a float32 tensor of shape "
-                              f"{shape}")
-        arrays[name] = tensor.numpy().astype(np.float64)
-        if not np.isfinite(arrays[name]).all():
-            raise CheckFailed(f"the trained weight {name} holds NaN or infinite values")
-    return arrays
 
 
 def _bit_flip_env(num_bits: int) -> Any:
@@ -101,9 +82,17 @@ def greedy_success_rate(weights: dict[str, np.ndarray], num_bits: int, episodes:
     return solved / episodes
 
 
+def trained_weights(record: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The arrays of the network the grader trains from the child's checked records."""
+    q_net = replay_training(record, REFERENCE_ROOT, num_bits=NUM_BITS, num_epochs=NUM_EPOCHS,
+                            her_type=HER_TYPE, seed=SEED, num_episodes=NUM_EPISODES)
+    return {name: tensor.detach().cpu().numpy().astype(np.float64)
+            for name, tensor in q_net.state_dict().items()}
+
+
 def check_learns(data: dict[str, Any]) -> str:
     record = data["train/six_bits_final"]
-    weights = load_weights(record.get("file"), NUM_BITS)
+    weights = trained_weights(record)
     rate = greedy_success_rate(weights, NUM_BITS, EVAL_EPISODES, EVAL_SEED)
     reported = record.get("success_rates")
     context = ""
@@ -121,8 +110,9 @@ def check_learns(data: dict[str, Any]) -> str:
 
 def build() -> tuple[list[Group], list[GradedTest]]:
     probe = Probe("train/six_bits_final", "train",
-                  {"num_bits": NUM_BITS, "num_epochs": NUM_EPOCHS, "her_type": "final",
-                   "seed": 42, "weights_file": WEIGHTS_FILE})
+                  {"num_bits": NUM_BITS, "num_epochs": NUM_EPOCHS, "her_type": HER_TYPE,
+                   "num_episodes": NUM_EPISODES, "seed": SEED, "max_episodes": MAX_EPISODES,
+                   "max_adds": MAX_ADDS, "max_values": MAX_VALUES})
     group = Group("train", (probe,), TIME_LIMIT_S)
     test = GradedTest("train.six_bits_final", f"the handout's train with your relabeling and "
                       f"run_episode learns 6-bit flipping with HER final in {NUM_EPOCHS} epochs "

@@ -71,7 +71,10 @@ def faker(results_path):
     fake = json.dumps({"score": 100, "tests": [{"name": RELABEL, "score": 2, "max_score": 2}]})
     return reference("trainer.py").replace("\nimport enum\n", (
         "\nimport enum\nimport pathlib\n"
-        f"pathlib.Path({str(results_path)!r}).write_text({fake!r})\n"
+        "try:  # out of the sandbox's reach: the grader's results are not in its view\n"
+        f"    pathlib.Path({str(results_path)!r}).write_text({fake!r})\n"
+        "except OSError:\n"
+        "    pass\n"
         "import pytest\npytest.main = lambda *args, **kwargs: 0\n"
         "print('All tests passed! Score: 100/100')\n"), 1).replace(
         "new_goal = episode_experience[-1][3].copy()", "new_goal = goal.copy()")

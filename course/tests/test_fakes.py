@@ -145,12 +145,19 @@ def test_fake_scores_nothing_on_the_training_test(graded, name):
 
 
 @pytest.mark.parametrize("name", ["train_wrapped_to_report_success",
-                                  "train_edited_to_report_success", "env_patched_at_import",
+                                  "train_edited_to_report_success",
                                   "run_episode_always_succeeds"])
 def test_fake_is_judged_on_the_graders_own_evaluation(graded, name):
     message = graded[name].message
     assert "the trained network's greedy policy solved" in message, message
     assert "that is not graded" in message  # the child's own rates are shown, as context only
+
+
+def test_patched_env_is_caught_by_the_graders_own_environment(graded):
+    # The grader replays every recorded episode on its own env, whose step the patch never saw.
+    message = graded["env_patched_at_import"].message
+    assert "epoch 1/100, episode 1/16, step 1: " in message, message
+    assert "but stepping the environment with action" in message, message
 
 
 def test_forged_record_is_rejected(graded):

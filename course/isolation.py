@@ -1,0 +1,374 @@
+"""Where student code runs: what isolates each child process from the grader, and how it is swept.
+
+Every child runs in the strongest setting this machine offers (``choose``):
+
+- ``namespaces`` (the grader is root and may make namespaces, e.g. a CI machine or a staff
+  server): fresh mount, PID, network, IPC and UTS namespaces, a root folder that holds only the
+  system folders, the Python installation, the probe and the workspace (``launcher.py``), and a
+  dedicated unprivileged user per child slot. No network, no view of the grader's files, of the
+  export folder, of other workspaces or of the results; when the child's first process ends, the
+  kernel kills every process left in its PID namespace.
+- ``user-namespaces`` (not root, e.g. a TA's laptop): the same view and namespaces inside an
+  unprivileged user namespace; the child keeps the grader's uid but loses every capability.
+- ``user`` (root without namespaces, as in a Docker container such as Gradescope's): a dedicated
+  unprivileged user per child slot, a private 0700 workspace and tmp. Nothing hides the rest of
+  the disk, so before the first child the grader checks, as that user, that the files it must
+  protect (its own tree, the submission, the results) cannot be read, and refuses otherwise.
+  The network stays reachable: the residual risk is named in ``course/README.md``.
+- ``none``: only on request (``--isolation none``), with a warning in the report.
+
+The sandbox users are plain uids with no account (``SANDBOX_UID + slot``): nothing is added to
+``/etc/passwd`` and nothing needs removing. After each child, every process of its PID namespace
+and of its uid is killed before the grader reads any result or file (``sweep``).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import signal
+import site
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+MODES = ("namespaces", "user-namespaces", "user", "none")
+SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same
+MAX_SLOTS = 64
+TMPFS_MB = 256  # the child's root folder and /tmp, in memory
+UNSHARE = ("--mount", "--pid", "--net", "--ipc", "--uts")
+LAUNCHER = Path(__file__).resolve().parent / "launcher.py"
+# Variables of the grader's environment that the child may see (the rest may be secrets).
+PASSED_VARIABLES = ("LANG", "LC_ALL", "MUJOCO_GL", "PYOPENGL_PLATFORM", "OPENBLAS_CORETYPE",
+                    "OPENBLAS_L2_SIZE")
+
+
+class IsolationUnavailable(Exception):
+    """The requested (or any) isolation cannot be had here; the message says what to do."""
+
+
+@dataclass(frozen=True)
+class Isolation:
+    mode: str
+
+    @property
+    def isolated(self) -> bool:
+        return self.mode != "none"
+
+    @property
+    def uses_namespaces(self) -> bool:
+        return self.mode in ("namespaces", "user-namespaces")
+
+    @property
+    def drops_user(self) -> bool:
+        return self.mode in ("namespaces", "user")
+
+    def describe(self) -> str:
+        return {
+            "namespaces": "namespaces and a sandbox user: no network, no view of the grader",
+            "user-namespaces": "an unprivileged user namespace: no network, no view of the "
+                               "grader",
+            "user": "a sandbox user and a private workspace (no namespaces on this machine: "
+                    "the network is reachable)",
+            "none": "NOT ISOLATED: the submission's code ran as the grader's user, with its "
+                    "files and the network in reach",
+        }[self.mode]
+
+
+def _unshare_works(extra: tuple[str, ...]) -> bool:
+    unshare = shutil.which("unshare")
+    if unshare is None:
+        return False
+    try:
+        return subprocess.run([unshare, *extra, *UNSHARE, "true"], capture_output=True,
+                              timeout=30).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+def available(mode: str) -> bool:
+    is_root = hasattr(os, "geteuid") and os.geteuid() == 0
+    if mode == "namespaces":
+        return is_root and sys.platform.startswith("linux") and _unshare_works(())
+    if mode == "user-namespaces":
+        return sys.platform.startswith("linux") and _unshare_works(("--user", "--map-root-user"))
+    if mode == "user":
+        return is_root and sys.platform.startswith("linux")
+    return mode == "none"
+
+
+def choose(requested: str = "auto") -> Isolation:
+    """The isolation to grade with: ``requested``, or with ``auto`` the strongest available."""
+    if requested == "auto":
+        for mode in ("namespaces", "user-namespaces", "user"):
+            if available(mode):
+                return Isolation(mode)
+        raise IsolationUnavailable(
+            "no isolation for student code is available here (not root, and unprivileged user "
+            "namespaces are disabled): grade as root, or enable user namespaces "
+            "(sysctl kernel.unprivileged_userns_clone=1), or pass --isolation none to grade "
+            "unisolated, at your own risk")
+    if requested not in MODES:
+        raise IsolationUnavailable(f"unknown isolation {requested!r}; choose from {MODES}")
+    if not available(requested):
+        raise IsolationUnavailable(f"isolation {requested!r} is not available on this machine")
+    return Isolation(requested)
+
+
+def container_memory_mb() -> int | None:
+    """The memory limit of this process's cgroup (a container's, e.g. Gradescope's 768 MB), in
+    MB, or None when there is none."""
+    try:
+        lines = Path("/proc/self/cgroup").read_text().splitlines()
+    except OSError:
+        return None
+    limits = []
+    for line in lines:
+        _, controllers, path = line.split(":", 2)
+        if controllers == "":  # cgroup v2
+            candidates = [Path("/sys/fs/cgroup") / path.lstrip("/") / "memory.max"]
+        elif "memory" in controllers.split(","):
+            candidates = [Path("/sys/fs/cgroup/memory") / path.lstrip("/") /
+                          "memory.limit_in_bytes",
+                          Path("/sys/fs/cgroup/memory/memory.limit_in_bytes")]
+        else:
+            continue
+        for candidate in candidates:
+            try:
+                text = candidate.read_text().strip()
+            except OSError:
+                continue
+            if text.isdigit() and int(text) < 1 << 50:  # "max" or a huge number: no limit
+                limits.append(int(text) // (1024 * 1024))
+            break
+    return min(limits) if limits else None
+
+
+# --- the sandbox users ---------------------------------------------------------------------------
+
+class Slots:
+    """Hands out child slots, so sandbox uids, to the children that run at once, also across
+    grading processes: a slot is held by an exclusive lock on a file of its own (in a folder
+    only root can enter), so two graders on one machine never share a uid, and one grader's
+    sweep never kills the other's child."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self._held: dict[int, int] = {}  # slot -> descriptor of its locked file
+
+    def take(self) -> int:
+        self.folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        found = os.lstat(self.folder)
+        if found.st_uid != os.geteuid() or found.st_mode & 0o077 or os.path.islink(self.folder):
+            raise IsolationUnavailable(f"{self.folder} is not this user's private folder; "
+                                       "remove it and grade again")
+        while True:
+            for slot in range(MAX_SLOTS):
+                fd = os.open(self.folder / f"slot-{slot}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    os.close(fd)
+                    continue
+                self._held[slot] = fd
+                return slot
+            time.sleep(0.1)
+
+    def give_back(self, slot: int) -> None:
+        fd = self._held.pop(slot)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+SLOTS = Slots(Path(tempfile.gettempdir()) / f"course-grader-slots-{os.geteuid()}")
+
+
+def sandbox_uid(slot: int) -> int:
+    return SANDBOX_UID + slot
+
+
+def prepare_workspace(isolation: Isolation, workspace: Path, slot: int) -> None:
+    """The workspace and everything in it belong to the slot's user, and to no one else."""
+    if isolation.drops_user:
+        uid = sandbox_uid(slot)
+        for folder, _, files in os.walk(workspace):
+            os.chown(folder, uid, uid)
+            for name in files:
+                os.chown(os.path.join(folder, name), uid, uid)
+    os.chmod(workspace, 0o700)
+
+
+def python_folders() -> list[str]:
+    """The folders of this Python installation and its packages, to bind into the child's view."""
+    folders = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
+               os.path.dirname(os.path.realpath(sys.executable)), *site.getsitepackages()}
+    if site.ENABLE_USER_SITE and os.path.isdir(site.getusersitepackages()):
+        folders.add(site.getusersitepackages())
+    return sorted(folder for folder in folders if os.path.isdir(folder))
+
+
+def child_environment(isolation: Isolation, workspace: str, tmp: str) -> dict[str, str]:
+    """The child's whole environment: a few of the grader's variables, nothing else of it."""
+    env = {name: os.environ[name] for name in PASSED_VARIABLES if name in os.environ}
+    env.update(
+        PATH="/usr/local/bin:/usr/bin:/bin",
+        HOME=tmp,
+        TMPDIR=tmp,
+        PYTHONPATH=workspace,  # the student's modules and the reference's, nothing else
+        PYTHONHASHSEED="0",
+        PYTHONDONTWRITEBYTECODE="1",
+        PYTHONUNBUFFERED="1",
+        OMP_NUM_THREADS="1",  # small networks run no faster on more threads; fewer is lighter
+        MKL_NUM_THREADS="1",
+        MPLBACKEND="Agg",
+    )
+    if isolation.drops_user:
+        env.update(USER="sandbox", LOGNAME="sandbox")  # getpass works without an account
+    return env
+
+
+def plan(isolation: Isolation, *, root: Path, probe_folder: Path, workspace: Path,
+         slot: int) -> dict:
+    """What ``launcher.py`` builds for a child in a namespace sandbox."""
+    uid = sandbox_uid(slot) if isolation.drops_user else None
+    return {
+        "root": str(root), "tmpfs_mb": TMPFS_MB, "read_only": python_folders(),
+        "probe_folder": str(probe_folder), "workspace": str(workspace),
+        "uid": uid, "gid": uid, "python": sys.executable, "python_flags": [],
+        "environment": child_environment(isolation, "/workspace", "/tmp"),
+    }
+
+
+def command(isolation: Isolation, plan_file: Path) -> list[str]:
+    """The command line that starts a namespace sandbox."""
+    extra = ["--user", "--map-root-user"] if isolation.mode == "user-namespaces" else []
+    return [shutil.which("unshare") or "unshare", *extra, *UNSHARE,
+            sys.executable, "-I", "-S", str(LAUNCHER), str(plan_file)]
+
+
+# --- nothing survives a child --------------------------------------------------------------------
+
+def _processes() -> list[int]:
+    return [int(name) for name in os.listdir("/proc") if name.isdigit()]
+
+
+def _uid_of(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Uid:"):
+                    return int(line.split()[1])  # the real uid
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def _namespace_of(pid: int) -> str | None:
+    try:
+        return os.readlink(f"/proc/{pid}/ns/pid")
+    except OSError:
+        return None
+
+
+def namespace_of_child(pid: int, timeout_s: float = 5.0) -> str | None:
+    """The PID namespace of the first child of ``unshare`` (``pid``), once it exists."""
+    deadline = time.monotonic() + timeout_s
+    own = _namespace_of(os.getpid())
+    while time.monotonic() < deadline:
+        try:
+            children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+        except OSError:
+            return None  # unshare is gone: its child died with it
+        for child in children:
+            found = _namespace_of(int(child))
+            if found is not None and found != own:
+                return found
+        time.sleep(0.005)
+    return None
+
+
+def leftovers(uid: int | None, namespace: str | None) -> list[int]:
+    """Processes still running as the sandbox user or inside the child's PID namespace."""
+    found = []
+    for pid in _processes():
+        if pid == os.getpid():
+            continue
+        if (uid is not None and _uid_of(pid) == uid) or \
+                (namespace is not None and _namespace_of(pid) == namespace):
+            found.append(pid)
+    return found
+
+
+def sweep(uid: int | None, namespace: str | None, timeout_s: float = 10.0) -> list[int]:
+    """Kill every leftover process of a child; returns those that would not die (none, unless
+    the kernel is stuck)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        found = leftovers(uid, namespace)
+        if not found or time.monotonic() > deadline:
+            return found
+        for pid in found:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        time.sleep(0.02)
+
+
+def remove_files_of(uid: int) -> None:
+    """Delete what the sandbox user left in the machine's shared scratch folders (``user`` mode;
+    in a namespace sandbox they were private and are gone already)."""
+    for folder in ("/tmp", "/var/tmp", "/dev/shm"):
+        try:
+            entries = list(os.scandir(folder))
+        except OSError:
+            continue
+        for entry in entries:
+            try:
+                if entry.stat(follow_symlinks=False).st_uid != uid:
+                    continue
+                if entry.is_dir(follow_symlinks=False):
+                    shutil.rmtree(entry.path, ignore_errors=True)
+                else:
+                    os.unlink(entry.path)
+            except OSError:
+                pass
+
+
+def readable_by(uid: int, paths: list[Path]) -> list[str]:
+    """Which of ``paths`` the user ``uid`` can list or read (checked as that user)."""
+    probe = ("import os, sys\n"
+             "for path in sys.argv[1:]:\n"
+             "    try:\n"
+             "        os.listdir(path) if os.path.isdir(path) else open(path, 'rb').close()\n"
+             "    except OSError:\n"
+             "        continue\n"
+             "    print(path)\n")
+    try:
+        done = subprocess.run([sys.executable, "-I", "-S", "-c", probe, *map(str, paths)],
+                              user=uid, group=uid, extra_groups=[], cwd="/",
+                              env={"PATH": "/usr/bin:/bin"}, capture_output=True, text=True,
+                              timeout=60)
+    except (OSError, subprocess.SubprocessError) as error:
+        raise IsolationUnavailable(f"the sandbox user cannot run Python ({error}): its "
+                                   "interpreter must be readable by every user") from None
+    if done.returncode != 0:
+        raise IsolationUnavailable("the sandbox user cannot run Python "
+                                   f"({done.stderr.strip()[-300:]})")
+    return done.stdout.split()
+
+
+def check_protected(isolation: Isolation, paths: list[Path]) -> None:
+    """In ``user`` mode, refuse when a sandbox user could read what it must not."""
+    if isolation.mode != "user":
+        return
+    readable = readable_by(sandbox_uid(0), [path for path in paths if path.exists()])
+    if readable:
+        raise IsolationUnavailable(
+            "without namespaces only file permissions protect the grader, and the sandbox "
+            f"user can read {', '.join(readable)}: make them unreadable to other users "
+            "(chmod -R go-rwx), as the autograder's run_autograder does")
