@@ -7,9 +7,10 @@ the same tree, except that each region's stub, ``raise NotImplementedError("..."
 any statements (the student's solution). The result lists every top-level statement that was
 changed, removed or added, with its lines in the submission.
 
-Additions of functions, classes and imports are helpers a solution may use; changed or removed
-given statements, other added statements (they run at import) and a function that rebinds a given
-name are *changes to given code*: the grader runs the handout's given code instead, and the
+Additions of functions, classes, imports and module-level names (``_RNG = np.random.default_rng()``)
+are helpers a solution may use; changed or removed given statements, other added statements (a
+call, an assignment to an attribute: they change what runs at import) and anything that rebinds a
+given name are *changes to given code*: the grader runs the handout's given code instead, and the
 instructor may want to look.
 """
 
@@ -104,6 +105,26 @@ def _lines(node: ast.stmt) -> tuple[int, int]:
     return first, node.end_lineno or node.lineno
 
 
+def _bound_names(node: ast.stmt) -> set[str] | None:
+    """The names a top-level statement binds, or None if it does anything else (a call, an
+    assignment to an attribute or an item, a loop...)."""
+    if isinstance(node, DEFINITIONS):
+        return {node.name}
+    if isinstance(node, ast.Import | ast.ImportFrom):
+        return {(alias.asname or alias.name).split(".")[0] for alias in node.names}
+    targets = node.targets if isinstance(node, ast.Assign) else \
+        [node.target] if isinstance(node, ast.AnnAssign) else None
+    if targets is None:
+        return None
+    names: set[str] = set()
+    for target in targets:
+        for part in (target.elts if isinstance(target, ast.Tuple | ast.List) else [target]):
+            if not isinstance(part, ast.Name):
+                return None
+            names.add(part.id)
+    return names
+
+
 def changes_outside_regions(starter: str, submitted: str) -> list[Change] | None:
     """Every top-level statement that differs from the starter outside its solution regions, or
     None when the submission is not valid Python."""
@@ -114,7 +135,7 @@ def changes_outside_regions(starter: str, submitted: str) -> list[Change] | None
     _strip_docstrings(given_tree)
     _strip_docstrings(submitted_tree)
     given, ours = given_tree.body, submitted_tree.body
-    given_names = {node.name for node in given if isinstance(node, DEFINITIONS)}
+    given_names = set().union(*(_bound_names(node) or set() for node in given))
     found: list[Change] = []
     matcher = difflib.SequenceMatcher(None, [_key(n) for n in given], [_key(n) for n in ours],
                                       autojunk=False)
@@ -133,9 +154,12 @@ def changes_outside_regions(starter: str, submitted: str) -> list[Change] | None
                 found.append(Change("changed", _what(other), _lines(other), True))
         for node in ours[s1:s2]:
             if node in by_key.values():
-                helper = isinstance(node, DEFINITIONS + (ast.Import, ast.ImportFrom))
-                rebinds = isinstance(node, DEFINITIONS) and node.name in given_names
-                found.append(Change("added", _what(node), _lines(node), rebinds or not helper))
+                names = _bound_names(node)
+                # An import is a helper even of a name the starter imports too (the same module
+                # again); anything else must bind new names only.
+                helper = isinstance(node, ast.Import | ast.ImportFrom) or (
+                    names is not None and not names & given_names)
+                found.append(Change("added", _what(node), _lines(node), not helper))
     found.sort(key=lambda change: change.lines or (0, 0))
     return found
 

@@ -25,11 +25,24 @@ def copy_repo(destination: Path) -> Path:
     return destination
 
 
-def replace_in(path: Path, old: str, new: str) -> None:
-    """Replace the one occurrence of ``old`` in the file ``path`` with ``new``."""
-    text = path.read_text()
-    assert text.count(old) == 1, f"{old!r} is not in {path} exactly once"
-    path.write_text(text.replace(old, new))
+def append_to(path: Path, text: str) -> None:
+    """Add ``text`` at the end of the file ``path`` (new definitions there shadow the old)."""
+    path.write_text(path.read_text() + "\n\n" + text)
+
+
+def crash_in_reset(repo: Path, call: int, error: str) -> None:
+    """Make the copy's BitFlipEnv raise ``error`` (an expression) in its ``call``-th reset: a
+    crash injected through given code, whatever the student's files say. ``train`` resets once
+    to seed the env, then once per episode."""
+    append_to(repo / "bit_flip_env.py", (
+        "_given_reset = BitFlipEnv.reset\n"
+        "_RESETS = []\n\n\n"
+        "def _crashing_reset(self, **kwargs):\n"
+        "    _RESETS.append(1)\n"
+        f"    if len(_RESETS) == {call}:\n"
+        f"        raise {error}\n"
+        "    return _given_reset(self, **kwargs)\n\n\n"
+        "BitFlipEnv.reset = _crashing_reset\n"))
 
 
 def run_python(folder: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -9,7 +9,7 @@ import torch
 import experiments
 import run_records
 from experiments import RunResult, RunSpec
-from tests.repo_copy import TINY_EXPERIMENTS, copy_repo, replace_in, run_python
+from tests.repo_copy import TINY_EXPERIMENTS, append_to, copy_repo, run_python
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -254,10 +254,10 @@ def test_run_is_rerun_after_a_student_file_changes_but_not_after_a_comment(tmp_p
     name = RunSpec("bit_flip", 3, 2, "final").name
     first = run_python(repo, "-c", TINY_EXPERIMENTS)
     assert first.returncode == 0, first.stderr
-    replace_in(repo / "trainer.py", "import enum\n", "import enum  # a comment\n")
+    append_to(repo / "trainer.py", "# a comment\n")
     unchanged = run_python(repo, "-c", TINY_EXPERIMENTS)
     assert "1 finished earlier, 0 to run" in unchanged.stdout
-    replace_in(repo / "trainer.py", "import enum  # a comment\n", "import enum\nimport math\n")
+    append_to(repo / "trainer.py", "import math\n")
     changed = run_python(repo, "-c", TINY_EXPERIMENTS)
     assert changed.returncode == 0, changed.stderr
     assert f"rerunning {name}: made with another trainer.py\n" in changed.stdout
@@ -266,21 +266,37 @@ def test_run_is_rerun_after_a_student_file_changes_but_not_after_a_comment(tmp_p
     assert config["provenance"]["student_code"] == run_records.student_code_hashes(repo)
 
 
+BROKEN_RUN_EPISODE = """
+def run_episode(env, q_net, steps_per_episode):
+    raise NotImplementedError
+"""
+DOUBLED_RETURN = """
+_run_episode_as_written = run_episode
+
+
+def run_episode(env, q_net, steps_per_episode):
+    experience, episodic_return, succeeded = _run_episode_as_written(env, q_net,
+                                                                     steps_per_episode)
+    return experience, 2 * episodic_return, succeeded
+"""
+
+
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_fixing_a_bug_and_rerunning_needs_no_deleting_by_hand(tmp_path):
     repo = copy_repo(tmp_path / "repo")
     runs = repo / "logs" / "experiments"
     name = RunSpec("bit_flip", 3, 2, "final").name
-    good = "        episodic_return += float(reward)\n"
-    replace_in(repo / "run_episode.py", good, "        raise NotImplementedError\n")
+    # The student's own run_episode.py, whatever its fill, with a bug added at its end.
+    good = (repo / "run_episode.py").read_text()
+    append_to(repo / "run_episode.py", BROKEN_RUN_EPISODE)
     broken = run_python(repo, "-c", TINY_EXPERIMENTS)
     assert broken.returncode == 1 and f"FAILED {name}" in broken.stderr
     assert list(runs.iterdir()) == []  # the failed run left its name free
-    replace_in(repo / "run_episode.py", "        raise NotImplementedError\n",
-               "        episodic_return += 2 * float(reward)\n")  # runs, with a wrong return
+    (repo / "run_episode.py").write_text(good)
+    append_to(repo / "run_episode.py", DOUBLED_RETURN)  # runs, with a wrong return
     buggy = run_python(repo, "-c", TINY_EXPERIMENTS)
     assert buggy.returncode == 0, buggy.stderr
-    replace_in(repo / "run_episode.py", "        episodic_return += 2 * float(reward)\n", good)
+    (repo / "run_episode.py").write_text(good)
     fixed = run_python(repo, "-c", TINY_EXPERIMENTS)
     assert fixed.returncode == 0, fixed.stderr
     assert f"rerunning {name}: made with another run_episode.py" in fixed.stdout

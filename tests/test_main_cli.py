@@ -13,7 +13,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import main
 import run_records
-from tests.repo_copy import copy_repo, replace_in, run_python
+from tests.repo_copy import copy_repo, crash_in_reset, run_python
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -179,11 +179,9 @@ def test_config_and_checkpoint_record_the_code_status_times_and_versions(tmp_pat
     assert torch.load(run_dir / "q_network.pt", weights_only=True)["provenance"] == provenance
 
 
-@pytest.mark.student_code  # edits a copy of the reference solution
 def test_run_that_fails_before_its_first_epoch_leaves_its_name_free(tmp_path):
     repo = copy_repo(tmp_path / "repo")
-    replace_in(repo / "run_episode.py", "        episodic_return += float(reward)\n",
-               "        raise NotImplementedError('fill in run_episode')\n")
+    crash_in_reset(repo, 1, "NotImplementedError('fill in run_episode')")
     for _ in range(2):  # the second run of the same command would have gone to ..._2
         result = run_python(repo, "main.py", "--num_bits", "3", "--num_epochs", "2")
         assert result.returncode == 1 and "NotImplementedError" in result.stderr
@@ -191,14 +189,12 @@ def test_run_that_fails_before_its_first_epoch_leaves_its_name_free(tmp_path):
     assert list((repo / "logs").iterdir()) == []
 
 
-@pytest.mark.student_code  # edits a copy of the reference solution
+@pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_run_that_crashes_after_an_epoch_keeps_its_folder_marked_crashed(tmp_path):
     repo = copy_repo(tmp_path / "repo")
-    # Crash in the 20th episode: the first epoch (16 episodes) is done, the second is not.
-    replace_in(repo / "run_episode.py", "    observation, _ = env.reset()\n",
-               "    CALLS.append(1)\n    if len(CALLS) == 20:\n"
-               "        raise ValueError('bad\\nstate')\n    observation, _ = env.reset()\n")
-    replace_in(repo / "run_episode.py", "def run_episode(", "CALLS = []\n\n\ndef run_episode(")
+    # Crash in the 20th episode (the 21st reset): the first epoch (16 episodes) is done, the
+    # second is not.
+    crash_in_reset(repo, 21, "ValueError('bad\\nstate')")
     result = run_python(repo, "main.py", "--num_bits", "3", "--num_epochs", "5")
     assert result.returncode == 1 and "ValueError" in result.stderr
     config = json.loads((repo / "logs" / "bit_flip_3bits_no_hindsight_seed42" / "config.json")

@@ -210,7 +210,7 @@ def test_autograder_zip_grades_on_its_own(tmp_path):
     assert {"setup.sh", "run_autograder", "requirements.txt", "course/points.json",
             "course/graded_tests/relabel.py", "course/probe.py", "bit_flip_env.py"} <= names
     assert modes["run_autograder"] & 0o111 and modes["setup.sh"] & 0o111
-    assert not {n for n in names if n.startswith("tests/") or "__pycache__" in n}
+    assert not {n for n in names if n.startswith(("tests/", "course/tests/")) or "__pycache__" in n}
     assert not {n for n in names if n.startswith("course/") and n.endswith(".md")}  # staff pages
     # The solution is not on the grading machine: the student files are the starters.
     assert "np.random.randint(t, num_steps)" not in (root / "source" / "trainer.py").read_text()
@@ -259,3 +259,26 @@ def test_changed_only_lists_just_the_students_who_changed_given_code(tmp_path, c
     lines = (tmp_path / "o" / "changed.csv").read_text().splitlines()
     assert lines[0] == "student,changed_given_code" and len(lines) == 2
     assert lines[1].startswith("erin,")
+
+
+def test_added_helpers_and_module_level_names_are_not_changes_to_given_code(tmp_path):
+    files = reference_files()
+    files["trainer.py"] = files["trainer.py"].replace("\nclass HERType(", (
+        "\n_RNG = np.random.default_rng()\n\n\ndef _store_relabeled(buffer, *transition):\n"
+        "    buffer.add(*transition)\n\n\nclass HERType("), 1)
+    submission = write_submission(tmp_path / "helpers", files)
+    grading = grade.grade_submission(submission, only=["final.copies"], jobs=1)
+    note = report.results_json(grading)["output"]
+    assert grade.changed_given_code(grading.changes) == ""
+    assert "Helpers you added" in note and "_RNG = np.random.default_rng() added" in note
+    assert "_store_relabeled() added" in note
+    assert "Changes outside the TODO regions" not in note and "not graded" not in note
+
+
+def test_an_added_statement_that_rebinds_a_given_name_is_a_change(tmp_path):
+    files = reference_files()
+    files["trainer.py"] += "\n\nReplayBuffer = list\n"
+    submission = write_submission(tmp_path / "rebinds", files)
+    grading = grade.grade_submission(submission, only=["final.copies"], jobs=1)
+    assert grade.changed_given_code(grading.changes) == "trainer.py: ReplayBuffer = list added " \
+        f"(line {files['trainer.py'].count(chr(10))})"
