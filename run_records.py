@@ -16,12 +16,16 @@ stale. ``experiments.py``, ``plot_results.py`` and ``check_results.py`` read the
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
 import platform
+import signal
 import sys
+import threading
 import tokenize
+from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import metadata
@@ -92,6 +96,34 @@ def new_provenance(num_epochs: int) -> dict[str, Any]:
         "given_code": given_code_hashes(), "packages": package_versions(),
         "platform": f"{platform.system()} {platform.machine()}",
     }
+
+
+@contextlib.contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) and SIGTERM back while the block runs and deliver them after it, so
+    what the block records (an epoch's statistics and its TensorBoard scalars) is never cut in
+    half. Outside the main thread, where Python cannot handle signals, it holds nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[tuple[int, Any]] = []
+    previous = {}
+    for number in (signal.SIGINT, signal.SIGTERM):
+        handler = signal.getsignal(number)
+        if handler is not None and handler != signal.SIG_IGN:
+            previous[number] = handler
+            signal.signal(number, lambda signum, frame: caught.append((signum, frame)))
+    try:
+        yield
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        if caught:
+            signum, frame = caught[0]
+            if callable(previous[signum]):
+                previous[signum](signum, frame)  # Ctrl-C's handler raises KeyboardInterrupt
+            else:
+                signal.raise_signal(signum)  # the default action, as if it came now
 
 
 def one_line(error: BaseException) -> str:

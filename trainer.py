@@ -390,9 +390,10 @@ def train(
                 seconds=time.perf_counter() - start,
                 env_steps=env_steps,
             )
-            history.append(stats)
-            if epoch % log_interval == 0 or epoch == num_epochs - 1:
-                _log_scalars(writer, stats)
+            with run_records.interrupts_held():  # Ctrl-C waits: an epoch is logged whole
+                history.append(stats)
+                if epoch % log_interval == 0 or epoch == num_epochs - 1:
+                    _log_scalars(writer, stats)
             if progress:
                 epochs.set_postfix(success=f"{stats.success_rate:.2f}",
                                    reward=f"{stats.total_reward:.1f}")

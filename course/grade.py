@@ -220,7 +220,7 @@ def missing_message(probe_id: str, run: ChildRun) -> str:
                 "write to the grader's channels")
     running = next((p for p in reversed(run.started) if p not in run.records), probe_id)
     if run.timed_out:
-        return (f"timed out: your code was still running after {run.time_limit_s:g} s "
+        return (f"timed out: your code was still running after {run.time_limit_s:.0f} s "
                 f"(in probe {running}); is there a loop that never ends?")
     tail = run.output.strip()[-600:]
     code = run.returncode

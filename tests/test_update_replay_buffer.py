@@ -3,7 +3,8 @@
 The episodes here are built by hand: state i is a distinct vector, the goal differs from every
 state, and the reward function is a distance, so storing the wrong state, goal or reward shows.
 The random strategies are checked by what they may and must draw, never by golden values, so any
-correct source of randomness (``random``, ``np.random``, a ``Generator``) passes.
+correct source of randomness (``random``, ``np.random``, a ``Generator``) passes; the global
+sources are seeded before each test, so a seeded solution draws the same counts on every run.
 
 ``replay_buffer.add`` copies the arrays it is given, so a solution may reuse its arrays between
 calls; the recording buffer here copies them too. The one rule about arrays is that
@@ -16,9 +17,16 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from trainer import HERType, update_replay_buffer
+from trainer import HERType, seed_everything, update_replay_buffer
 
 student_code = pytest.mark.student_code  # see tests/conftest.py
+
+
+@pytest.fixture(autouse=True)
+def seeded_random_sources():
+    """The statistical tests give the same counts on every run: every global random source a
+    solution might use (``random``, NumPy, torch) starts from the same seed in each test."""
+    seed_everything(0)
 
 
 def strategy(her_type, *values):
@@ -188,9 +196,10 @@ def test_episode_experience_is_left_unchanged(her_type):
 def test_relabeled_reward_is_the_reward_of_next_state_for_the_new_goal(her_type):
     episode = make_episode(6)
     _, stored = relabel(episode, her_type)
-    for item in stored:
-        if not item.is_original:
-            assert item.reward == pytest.approx(distance_reward(item.next_state, item.goal))
+    relabeled = [item for item in stored if not item.is_original]
+    assert relabeled, f"her_type {her_type!r} stored no relabeled copy"
+    for item in relabeled:
+        assert item.reward == pytest.approx(distance_reward(item.next_state, item.goal))
 
 
 @student_code
@@ -198,11 +207,12 @@ def test_relabeled_reward_is_the_reward_of_next_state_for_the_new_goal(her_type)
 def test_relabeled_goal_is_the_next_state_of_an_episode_step(her_type):
     episode = make_episode(6)
     _, stored = relabel(episode, her_type)
-    for item in stored:
-        if not item.is_original:
-            assert item.goal_index(episode) is not None, (
-                "a relabeled goal must be the next_state (achieved state) of a transition"
-            )
+    relabeled = [item for item in stored if not item.is_original]
+    assert relabeled, f"her_type {her_type!r} stored no relabeled copy"
+    for item in relabeled:
+        assert item.goal_index(episode) is not None, (
+            "a relabeled goal must be the next_state (achieved state) of a transition"
+        )
 
 
 @student_code
@@ -223,6 +233,7 @@ def test_final_goal_is_the_next_state_of_the_last_transition():
 def test_future_goals_come_only_from_the_same_or_later_steps():
     episode = make_episode(5)
     drawn = relabeled_goal_indices(episode, "future", repeats=50)
+    assert all(drawn[t] for t in range(5)), "every step must get relabeled copies"
     for t, counts in drawn.items():
         assert set(counts) <= set(range(t, 5)), f"step {t} drew goals from steps {sorted(counts)}"
 
@@ -266,9 +277,10 @@ def test_random_goals_cover_the_whole_episode_uniformly():
 def test_episode_of_one_step_relabels_with_its_own_next_state(her_type):
     episode = make_episode(1)
     _, stored = relabel(episode, her_type)
-    for item in stored:
-        if not item.is_original:
-            np.testing.assert_array_equal(item.goal, make_state(1))
+    relabeled = [item for item in stored if not item.is_original]
+    assert relabeled, f"her_type {her_type!r} stored no relabeled copy"
+    for item in relabeled:
+        np.testing.assert_array_equal(item.goal, make_state(1))
 
 
 @student_code
