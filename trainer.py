@@ -110,7 +110,8 @@ def update_replay_buffer(
             # TODO: relabel for her_type 'future'
             # Store num_relabeled more copies of this transition, each with its own goal drawn
             # as the comment above says (independently for each copy), and its reward
-            # recomputed for that goal as for 'final'. Any source of random numbers will do.
+            # recomputed for that goal as for 'final'. Any source of random numbers will do;
+            # runs repeat exactly if train's seed reaches it (random, np.random, torch).
             # Pitfall: check whether your random function includes the upper end of its range,
             # and whether this transition itself is one of the choices.
             # END PROMPT

@@ -225,7 +225,9 @@ def test_main_refuses_a_bitwise_network_for_the_sawyer_arm_in_one_line(tmp_path)
 
 
 def train_six_bits(tmp_path, name, **options):
-    return trainer.train(BitFlipEnv(6), tmp_path / name, num_epochs=4, her_type="future",
+    # 'final' draws no random numbers, so two runs in one process match whatever random source
+    # the student's relabeling uses.
+    return trainer.train(BitFlipEnv(6), tmp_path / name, num_epochs=4, her_type="final",
                          steps_per_episode=6, progress=False, seed=3, **options)
 
 

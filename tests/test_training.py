@@ -1,5 +1,9 @@
 """End-to-end training: HER learns, runs are reproducible, the logs hold the handout's tags."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -11,6 +15,7 @@ from trainer import EpsilonGreedy, train
 
 student_code = pytest.mark.student_code  # trains, so it runs the students' code
 
+REPO = Path(__file__).resolve().parent.parent
 HANDOUT_TAGS = {"eval_metrics/total_reward", "eval_metrics/success_rate", "train_metrics/td_loss"}
 
 
@@ -43,14 +48,19 @@ def test_no_hindsight_on_15_bits_stays_at_zero_success(tmp_path):
 
 @student_code
 @pytest.mark.parametrize("her_type", ["final", "future", "random"])
-def test_same_seed_gives_identical_scalars(tmp_path, her_type):
-    first = train_bits(tmp_path, "a", 5, 8, her_type)
-    second = train_bits(tmp_path, "b", 5, 8, her_type)
-    key = [(s.success_rate, s.total_reward, s.td_loss) for s in first.history]
-    assert key == [(s.success_rate, s.total_reward, s.td_loss) for s in second.history]
-    first_logged, second_logged = read_scalars(tmp_path / "a"), read_scalars(tmp_path / "b")
+def test_same_command_gives_identical_scalars(tmp_path, her_type):
+    # Each run in a process of its own, as a student runs main.py twice: a random source the
+    # seed reaches, or one seeded at import, repeats exactly.
+    logged = []
+    for name in ("a", "b"):
+        done = subprocess.run([sys.executable, "main.py", "--num_bits", "5", "--num_epochs", "8",
+                               "--her_type", her_type, "--log_dir", str(tmp_path / name)],
+                              cwd=REPO, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        (run_dir,) = (tmp_path / name).iterdir()
+        logged.append(read_scalars(run_dir))
     for tag in HANDOUT_TAGS:
-        assert first_logged[tag] == second_logged[tag]
+        assert logged[0][tag] == logged[1][tag], tag
 
 
 @student_code
