@@ -11,10 +11,10 @@ Every child runs in the strongest setting this machine offers (``choose``):
 - ``user-namespaces`` (not root, e.g. a TA's laptop): the same view and namespaces inside an
   unprivileged user namespace; the child keeps the grader's uid but loses every capability.
 - ``user`` (root without namespaces, as in a Docker container such as Gradescope's): a dedicated
-  unprivileged user per child slot, a private 0700 workspace and tmp. Nothing hides the rest of
+  unprivileged user per child slot, a private 0700 workspace and tmp, and a seccomp filter that
+  lets it open no socket but a local (AF_UNIX) one, so no network. Nothing hides the rest of
   the disk, so before the first child the grader checks, as that user, that the files it must
   protect (its own tree, the submission, the results) cannot be read, and refuses otherwise.
-  The network stays reachable: the residual risk is named in ``course/README.md``.
 - ``none``: only on request (``--isolation none``), with a warning in the report.
 
 The sandbox users are plain uids with no account (``SANDBOX_UID + slot``): nothing is added to
@@ -72,8 +72,8 @@ class Isolation:
             "namespaces": "namespaces and a sandbox user: no network, no view of the grader",
             "user-namespaces": "an unprivileged user namespace: no network, no view of the "
                                "grader",
-            "user": "a sandbox user and a private workspace (no namespaces on this machine: "
-                    "the network is reachable)",
+            "user": "a sandbox user, a private workspace and no network sockets (no "
+                    "namespaces on this machine)",
             "none": "NOT ISOLATED: the submission's code ran as the grader's user, with its "
                     "files and the network in reach",
         }[self.mode]
@@ -236,11 +236,25 @@ def plan(isolation: Isolation, *, root: Path, probe_folder: Path, workspace: Pat
     """What ``launcher.py`` builds for a child in a namespace sandbox."""
     uid = sandbox_uid(slot) if isolation.drops_user else None
     return {
-        "root": str(root), "tmpfs_mb": TMPFS_MB, "read_only": python_folders(),
+        "view": True, "root": str(root), "tmpfs_mb": TMPFS_MB, "read_only": python_folders(),
         "probe_folder": str(probe_folder), "workspace": str(workspace),
         "uid": uid, "gid": uid, "python": sys.executable, "python_flags": [],
         "environment": child_environment(isolation, "/workspace", "/tmp"),
     }
+
+
+def user_plan(*, probe: Path, workspace: Path, tmp: Path, slot: int) -> dict:
+    """What ``launcher.py`` does for a child in ``user`` mode: no view to build, the sandbox
+    user, and no sockets but local ones (a seccomp filter), since there is no network namespace."""
+    uid = sandbox_uid(slot)
+    return {"view": False, "probe": str(probe), "workspace": str(workspace), "uid": uid,
+            "gid": uid, "python": sys.executable, "python_flags": [],
+            "environment": child_environment(Isolation("user"), str(workspace), str(tmp))}
+
+
+def launcher_command(plan_file: Path) -> list[str]:
+    """The launcher alone, as root, for ``user`` mode."""
+    return [sys.executable, "-I", "-S", str(LAUNCHER), str(plan_file)]
 
 
 def command(isolation: Isolation, plan_file: Path) -> list[str]:

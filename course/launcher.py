@@ -132,6 +132,49 @@ def drop_privileges(plan: dict) -> None:
     _check(libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0), "no_new_privs")
 
 
+# A seccomp filter: socket() for any address family but AF_UNIX fails with EPERM, and so does
+# io_uring_setup (io_uring can open sockets too); a system call of another ABI kills the process.
+AUDIT_ARCH, SOCKET, IO_URING_SETUP = {"x86_64": (0xC000003E, 41, 425),
+                                      "aarch64": (0xC00000B7, 198, 425)}[os.uname().machine]
+LD_ABS, JEQ, JGE, RET = 0x20, 0x15, 0x35, 0x06
+ALLOW, KILL, EPERM = 0x7FFF0000, 0x80000000, 0x00050000 | 1
+AF_UNIX = 1
+NETWORK_FILTER = (
+    (LD_ABS, 0, 0, 4), (JEQ, 1, 0, AUDIT_ARCH), (RET, 0, 0, KILL),  # this ABI only
+    (LD_ABS, 0, 0, 0), (JGE, 0, 1, 0x40000000), (RET, 0, 0, KILL),  # no x32 system calls
+    (JEQ, 0, 1, IO_URING_SETUP), (RET, 0, 0, EPERM),
+    (JEQ, 0, 3, SOCKET), (LD_ABS, 0, 0, 16), (JEQ, 1, 0, AF_UNIX), (RET, 0, 0, EPERM),
+    (RET, 0, 0, ALLOW),
+)
+PR_SET_SECCOMP, SECCOMP_MODE_FILTER = 22, 2
+
+
+class _Instruction(ctypes.Structure):
+    _fields_ = [("code", ctypes.c_ushort), ("jt", ctypes.c_ubyte), ("jf", ctypes.c_ubyte),
+                ("k", ctypes.c_uint)]
+
+
+class _Program(ctypes.Structure):
+    _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.POINTER(_Instruction))]
+
+
+def deny_network() -> None:
+    """No socket but a local one, for this process and all it starts (needs no_new_privs)."""
+    instructions = (_Instruction * len(NETWORK_FILTER))(*NETWORK_FILTER)
+    program = _Program(len(NETWORK_FILTER), instructions)
+    _check(libc.prctl(PR_SET_SECCOMP, SECCOMP_MODE_FILTER, ctypes.byref(program), 0, 0),
+           "seccomp network filter")
+
+
+def become_probe_as_user(plan: dict) -> None:
+    """``user`` mode, where no namespaces can be made: the sandbox user, no network sockets."""
+    drop_privileges(plan)
+    deny_network()
+    os.chdir(plan["workspace"])
+    os.execve(plan["python"], [plan["python"], *plan["python_flags"], plan["probe"]],
+              plan["environment"])
+
+
 def become_probe(plan: dict) -> None:
     # Should the parent die before this line, the grader's sweep still finds this namespace.
     _check(libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0), "parent-death signal")
@@ -147,6 +190,12 @@ def become_probe(plan: dict) -> None:
 def main() -> None:
     with open(sys.argv[1], encoding="utf-8") as file:
         plan = json.load(file)
+    if not plan["view"]:
+        try:
+            become_probe_as_user(plan)
+        except OSError as error:
+            print(f"sandbox launcher: {error}", file=sys.stderr, flush=True)
+        os._exit(LAUNCH_FAILED)
     child = os.fork()
     if child == 0:
         try:

@@ -147,9 +147,14 @@ def _start(isolation_: Isolation, private: Path, workspace: Path, slot: int,
     tmp = workspace / ".tmp"
     tmp.mkdir(exist_ok=True)
     isolation.prepare_workspace(isolation_, workspace, slot)
-    if isolation_.drops_user:
-        uid = isolation.sandbox_uid(slot)
-        options.update(user=uid, group=uid, extra_groups=[], umask=0o077)
+    if isolation_.drops_user:  # "user" mode: the launcher drops the user and the network
+        plan_file = private / "plan.json"
+        plan_file.write_text(json.dumps(isolation.user_plan(
+            probe=probe_folder / "probe.py", workspace=workspace, tmp=tmp, slot=slot)))
+        os.chmod(plan_file, 0o600)
+        return subprocess.Popen(isolation.launcher_command(plan_file), cwd="/",
+                                env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")},
+                                umask=0o077, **options)
     # The script runs from its own folder, so the child's sys.path holds the workspace and
     # that folder only, never the grader's modules.
     return subprocess.Popen([sys.executable, str(probe_folder / "probe.py")], cwd=workspace,

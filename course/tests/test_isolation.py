@@ -30,6 +30,14 @@ import os as _os
 print("SEE uid", _os.getuid(), "processes", len([p for p in _os.listdir("/proc") if p.isdigit()]))
 print("SEE grader", _os.path.exists(GRADER_ROOT + "/course/points.json"))
 print("SEE caps", [l.split()[1] for l in open("/proc/self/status") if l.startswith("CapEff")][0])
+import socket as _socket
+try:
+    _socket.create_connection(("127.0.0.1", 9), timeout=2)
+    print("SEE net reached")
+except PermissionError:
+    print("SEE net denied")
+except OSError as _error:
+    print("SEE net unreachable", type(_error).__name__)
 '''
 
 
@@ -60,6 +68,7 @@ def test_a_namespace_sandbox_hides_the_grader_and_has_no_capabilities(tmp_path, 
     assert "SEE grader False" in seen
     assert "processes 1" in seen  # its own PID namespace: the probe alone
     assert "SEE caps 0000000000000000" in seen
+    assert "SEE net unreachable" in seen  # a network namespace of its own, with no interface up
     uid = int(seen.split("SEE uid ")[1].split()[0])
     if mode == "namespaces":
         assert isolation.SANDBOX_UID <= uid < isolation.SANDBOX_UID + isolation.MAX_SLOTS
@@ -105,6 +114,7 @@ def test_user_mode_grades_in_the_autograder_layout_as_a_sandbox_user(tmp_path):
     uid = int(results["output"].split("SEE uid ")[1].split()[0])
     assert isolation.SANDBOX_UID <= uid < isolation.SANDBOX_UID + isolation.MAX_SLOTS
     assert "SEE grader False" in results["output"]
+    assert "SEE net denied" in results["output"]  # no network namespace: a seccomp filter
 
 
 def test_no_isolation_is_named_in_the_report(tmp_path):
