@@ -82,6 +82,10 @@ def build_root(plan: dict) -> str:
             os.symlink(os.readlink(folder), root + folder)
         elif os.path.isdir(folder):
             bind(folder, root + folder)
+    # The private /tmp before the Python installation, which may live under /tmp itself.
+    os.makedirs(root + "/tmp")
+    mount("tmpfs", root + "/tmp", "tmpfs", MS_NOSUID | MS_NODEV,
+          f"size={plan['tmpfs_mb']}m,mode=1777")
     for source in plan["read_only"]:  # the Python installation, outside /usr
         if os.path.exists(source) and not os.path.exists(root + source):
             bind(source, root + source)
@@ -98,14 +102,10 @@ def build_root(plan: dict) -> str:
         os.symlink(target, root + f"/dev/{name}")
     os.makedirs(root + "/dev/shm")
     mount("tmpfs", root + "/dev/shm", "tmpfs", MS_NOSUID | MS_NODEV, "size=64m,mode=1777")
-    os.makedirs(root + "/tmp")
-    os.chmod(root + "/tmp", 0o1777)
     os.makedirs(root + "/proc")
     mount("proc", root + "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC)
+    # The root tmpfs read-only; /tmp, /dev/shm and the workspace are mounts of their own.
     mount(None, root, None, MS_BIND | MS_REMOUNT | MS_RDONLY | MS_NOSUID | MS_NODEV)
-    # /tmp is on the root tmpfs, now read-only: give it a writable tmpfs of its own.
-    mount("tmpfs", root + "/tmp", "tmpfs", MS_NOSUID | MS_NODEV,
-          f"size={plan['tmpfs_mb']}m,mode=1777")
     return root
 
 
