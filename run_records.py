@@ -11,7 +11,7 @@
     packages          versions of Python and of the packages the run uses
 
 A code hash ignores comments, blank lines and spacing, so adding a comment does not make a run
-stale. ``experiments.py``, ``plot_results.py`` and ``check_results.py`` read these entries.
+stale. ``run_metrics.py`` reads these entries to choose which runs the tables and checks use.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import sys
 import threading
 import tokenize
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -35,7 +35,6 @@ from typing import Any
 REPO = Path(__file__).resolve().parent
 STUDENT_FILES = ("trainer.py", "run_episode.py")
 PACKAGES = ("torch", "numpy", "gymnasium", "mujoco", "tensorboard", "matplotlib")
-STATUSES = ("running", "complete", "interrupted", "crashed")
 
 
 def code_hash(path: Path) -> str:
@@ -126,6 +125,116 @@ def interrupts_held() -> Iterator[None]:
                 signal.raise_signal(signum)  # the default action, as if it came now
 
 
+# The TensorBoard tag of each statistic ``train`` logs per epoch (a field of ``EpochStats``).
+SCALAR_TAGS = {
+    "success_rate": "eval_metrics/success_rate",
+    "total_reward": "eval_metrics/total_reward",
+    "td_loss": "train_metrics/td_loss",
+    "seconds": "timing/epoch_seconds",
+    "env_steps": "timing/env_steps",
+}
+
+
+@dataclass
+class EpochStats:
+    """What ``train`` logs for one epoch."""
+
+    epoch: int
+    success_rate: float  # fraction of the epoch's episodes that reached their goal
+    total_reward: float  # sum of the returns of the epoch's episodes
+    td_loss: float  # mean TD loss of the epoch's gradient steps
+    seconds: float  # wall time of the epoch
+    env_steps: int  # environment steps taken since the start of training
+
+
+class RunLog:
+    """Everything ``train`` keeps of a run besides the learning itself.
+
+    Used as ``with RunLog(...) as log:`` around the epochs, it writes ``config.json`` (the flags
+    and the provenance: running, then complete, interrupted or crashed), the TensorBoard scalars
+    of each epoch ``record`` is given, a progress bar (or a line every tenth of the run), and at
+    the end, however the run ends, ``q_network.pt``. Ctrl-C ends the ``with`` block quietly, with
+    ``interrupted`` set; any other error is recorded and raised.
+    """
+
+    def __init__(self, run_dir: Path, flags: dict[str, Any], num_epochs: int, model: Any, *,
+                 log_interval: int = 1, progress: bool | None = None) -> None:
+        self.run_dir = Path(run_dir)
+        self.flags = flags
+        self.num_epochs = num_epochs
+        self.model = model
+        self.log_interval = log_interval
+        self.progress = sys.stderr.isatty() if progress is None else progress
+        self.history: list[EpochStats] = []
+        self.interrupted = False
+        self.checkpoint_path = self.run_dir / "q_network.pt"
+        self.provenance = new_provenance(num_epochs)
+        self._print_every = max(1, num_epochs // 10)
+
+    def __enter__(self) -> RunLog:
+        from torch.utils.tensorboard import SummaryWriter
+        from tqdm import tqdm
+
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        write_config(self.run_dir, self.flags, self.provenance)
+        # Flushed every 10 s (not the default 120 s) so TensorBoard follows a run closely.
+        self.writer = SummaryWriter(log_dir=str(self.run_dir), flush_secs=10)
+        self.writer.add_text("flags", "\n".join(f"    {k}: {v}" for k, v in self.flags.items()))
+        self.bar = tqdm(range(self.num_epochs), desc="epochs", disable=not self.progress,
+                        dynamic_ncols=True)
+        return self
+
+    def epochs(self) -> Iterator[int]:
+        """The epoch numbers 0, 1, ..., num_epochs - 1."""
+        yield from self.bar
+
+    def record(self, stats: EpochStats) -> None:
+        """Keep one epoch's statistics, and log them as its scalars and progress say."""
+        with interrupts_held():  # Ctrl-C waits: an epoch is logged whole
+            self.history.append(stats)
+            if stats.epoch % self.log_interval == 0 or stats.epoch == self.num_epochs - 1:
+                for name, tag in SCALAR_TAGS.items():
+                    self.writer.add_scalar(tag, getattr(stats, name), stats.epoch)
+        done = len(self.history)
+        if self.progress:
+            self.bar.set_postfix(success=f"{stats.success_rate:.2f}",
+                                 reward=f"{stats.total_reward:.1f}")
+        elif done % self._print_every == 0:
+            print(f"epoch {done}/{self.num_epochs}  success {stats.success_rate:.2f}  "
+                  f"total reward {stats.total_reward:.1f}  td loss {stats.td_loss:.4f}",
+                  flush=True)
+        if done % self._print_every == 0:  # how far a run got, even if it is killed
+            self.provenance["epochs_completed"] = done
+            write_config(self.run_dir, self.flags, self.provenance)
+
+    def __exit__(self, error_type: type[BaseException] | None, error: BaseException | None,
+                 traceback: Any) -> bool:
+        import torch
+
+        if isinstance(error, KeyboardInterrupt):
+            self.interrupted = True
+            print(f"\ninterrupted after {len(self.history)} epochs", file=sys.stderr,
+                  flush=True)
+        elif error is not None:
+            self.provenance["error"] = one_line(error)
+        self.bar.close()
+        if self.provenance["error"] is not None:
+            status = "crashed"
+        else:
+            status = "complete" if len(self.history) == self.num_epochs else "interrupted"
+        self.provenance.update(status=status, epochs_completed=len(self.history), ended=now())
+        torch.save(
+            {"q_network": self.model.state_dict(), "flags": self.flags,
+             "epochs_completed": len(self.history),
+             "history": [asdict(stats) for stats in self.history],
+             "provenance": self.provenance},
+            self.checkpoint_path,
+        )
+        write_config(self.run_dir, self.flags, self.provenance)
+        self.writer.close()
+        return self.interrupted  # True: Ctrl-C stops the run, it is not an error
+
+
 def one_line(error: BaseException) -> str:
     """``Type: message`` on one line, as the last line of a traceback says it."""
     message = " ".join(str(error).split())
@@ -163,123 +272,3 @@ def code_difference(provenance: dict[str, Any], current: dict[str, str]) -> list
     if not isinstance(recorded, dict):
         return list(current)
     return [name for name in current if recorded.get(name) != current[name]]
-
-
-# ---------------------------------------------------------------------------------------------
-# Reading run folders: which to use, and why the others are left out.
-
-# Flags that do not change what a run learns: runs differing only in these are the same
-# configuration (and the seed is what tells the runs of one configuration apart).
-NOT_CONFIGURATION = ("random_seed", "run_name", "log_dir", "device", "log_interval",
-                     "provenance")
-
-
-@dataclass
-class RunFolder:
-    """A folder with a ``config.json``: its flags, its provenance and whether to use it."""
-
-    path: Path
-    config: dict[str, Any]
-    state: str  # "current", "stale", "crashed", "unfinished"
-    reason: str  # why a run that is not "current" is left out, for the user
-
-    @property
-    def provenance(self) -> dict[str, Any]:
-        return provenance_of(self.config)
-
-    @property
-    def seed(self) -> Any:
-        return self.config.get("random_seed")
-
-    @property
-    def configuration(self) -> str:
-        """The flags that make the run what it is, as one comparable string."""
-        kept = {k: v for k, v in self.config.items() if k not in NOT_CONFIGURATION}
-        return json.dumps(kept, sort_keys=True)
-
-    @property
-    def started(self) -> str:
-        """When it started (ISO time, or the config's modification time): to find the newest."""
-        started = self.provenance.get("started")
-        if isinstance(started, str):
-            return started
-        try:
-            mtime = (self.path / "config.json").stat().st_mtime
-        except OSError:
-            return ""
-        return datetime.fromtimestamp(mtime, timezone.utc).isoformat(timespec="seconds")
-
-
-def classify(path: Path, config: dict[str, Any], current: dict[str, str]) -> RunFolder:
-    """Whether the run in ``path`` finished, and with the student code ``current``."""
-    provenance = provenance_of(config)
-    status = provenance.get("status")
-    done = provenance.get("epochs_completed")
-    total = provenance.get("num_epochs", config.get("num_epochs"))
-    if not provenance:
-        return RunFolder(path, config, "stale", "made before runs recorded their code")
-    if status == "crashed":
-        return RunFolder(path, config, "crashed",
-                         f"crashed at epoch {done} of {total} ({provenance.get('error')})")
-    if status == "interrupted":
-        return RunFolder(path, config, "unfinished", f"interrupted at epoch {done} of {total}")
-    if status != "complete":
-        return RunFolder(path, config, "unfinished",
-                         f"unfinished at epoch {done} of {total} (still running, or killed)")
-    changed = code_difference(provenance, current)
-    if changed:
-        return RunFolder(path, config, "stale",
-                         f"made with another {' and '.join(changed)}")
-    return RunFolder(path, config, "current", "")
-
-
-def find_run_folders(folder: Path) -> list[Path]:
-    """Run folders in ``folder``: itself if it holds a config.json, else every one below it."""
-    if (folder / "config.json").is_file():
-        return [folder]
-    return sorted(path.parent for path in folder.rglob("config.json"))
-
-
-def choose_runs(paths: list[Path], current: dict[str, str] | None = None,
-                any_code: bool = False) -> tuple[list[RunFolder], list[RunFolder]]:
-    """``(chosen, left_out)``: per configuration and seed the newest complete run made with the
-    student code ``current`` (default: this folder's); every other run, with its reason.
-
-    ``any_code`` also accepts complete runs made with other student code. A seed is never used
-    twice: an older run of the same configuration and seed is left out.
-    """
-    current = student_code_hashes() if current is None else current
-    usable: dict[tuple[str, str], list[RunFolder]] = {}
-    left_out = []
-    for path in paths:
-        config = read_config(path)
-        if config is None:
-            left_out.append(RunFolder(path, {}, "unfinished", "no readable config.json"))
-            continue
-        run = classify(path, config, current)
-        if run.state == "current" or (any_code and run.state == "stale"):
-            usable.setdefault((run.configuration, json.dumps(run.seed)), []).append(run)
-        else:
-            left_out.append(run)
-    chosen = []
-    for runs in usable.values():
-        runs.sort(key=lambda run: (run.started, str(run.path)), reverse=True)
-        chosen.append(runs[0])
-        for older in runs[1:]:
-            older.reason = f"an older run of the same configuration and seed as {runs[0].path}"
-            left_out.append(older)
-    return sorted(chosen, key=lambda run: str(run.path)), left_out
-
-
-def load_scalars(run_dir: Path) -> dict[str, tuple[Any, Any]]:
-    """Every scalar of the run's TensorBoard event files, ``tag -> (epochs, values)`` arrays."""
-    import numpy as np
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})  # 0: keep every point
-    events.Reload()
-    scalars = {}
-    for tag in events.Tags()["scalars"]:
-        points = events.Scalars(tag)
-        scalars[tag] = (np.array([p.step for p in points]), np.array([p.value for p in points]))
-    return scalars

@@ -12,25 +12,22 @@ from __future__ import annotations
 
 import enum
 import random
-import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import numpy.typing
 import torch
 from torch import nn
-from torch.utils.tensorboard import SummaryWriter
-from tqdm import tqdm
 
-import run_records
+from config import TrainConfig
 from q_network import build_q_network, copy_to_target
 from replay_buffer import ReplayBuffer
 from run_episode import Transition, run_episode
+from run_records import EpochStats, RunLog
 
 # reward_function(achieved_goal, desired_goal) -> reward: the environment's own reward, used to
 # score a transition against a goal it was not trying to reach.
@@ -226,16 +223,16 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-@dataclass
-class EpochStats:
-    """What ``train`` logs for one epoch."""
-
-    epoch: int
-    success_rate: float  # fraction of the epoch's episodes that reached their goal
-    total_reward: float  # sum of the returns of the epoch's episodes
-    td_loss: float  # mean TD loss of the epoch's gradient steps
-    seconds: float  # wall time of the epoch
-    env_steps: int  # environment steps taken since the start of training
+def configure_torch(device: str) -> None:
+    """Process-wide torch settings for training a small network fast; call it once, before
+    ``train`` (``main.py`` does)."""
+    if torch.device(device).type == "cpu":
+        # A network this small trains as fast on one thread as on several: the work per layer is
+        # too little to pay for the threads' synchronisation, which can also slow it down.
+        torch.set_num_threads(1)
+        # Adam's moment estimates of dead ReLU units decay into denormal floats, which the CPU
+        # handles very slowly; flushing them to zero changes values below 1e-38 only.
+        torch.set_flush_denormal(True)
 
 
 @dataclass
@@ -249,188 +246,94 @@ class TrainResult:
 def train(
     env: gym.Env,
     run_dir: str | Path,
+    config: TrainConfig,
     *,
-    num_epochs: int,
-    her_type: HERType | str,
     steps_per_episode: int,
-    num_relabeled: int = 4,
-    num_episodes: int = 16,
-    opt_steps: int = 40,
-    batch_size: int = 128,
-    buffer_size: int = 1_000_000,
-    gamma: float = 0.98,
-    lr: float = 1e-3,
-    hidden_dim: int = 256,
-    q_network: str = "mlp",
-    epsilon: float = 0.0,
     buffer_dtype: np.typing.DTypeLike = np.float32,
-    device: str = "cpu",
-    seed: int = 42,
-    log_interval: int = 1,
-    flags: dict[str, Any] | None = None,
     progress: bool | None = None,
 ) -> TrainResult:
-    """Train a goal-conditioned DQN on ``env``, logging to TensorBoard in ``run_dir``.
+    """Train a goal-conditioned DQN on ``env`` with the settings ``config``, logging to
+    TensorBoard in ``run_dir``.
 
     Args:
         env: a goal-conditioned env with a ``Discrete`` action space, observation dicts (see
             ``run_episode``) and ``compute_reward(achieved_goal, desired_goal, info)``.
         run_dir: folder for the TensorBoard events, ``config.json`` and ``q_network.pt``.
-        num_epochs: epochs to train (see the module docstring for what one epoch does).
-        her_type: the relabeling strategy, see ``HERType``.
+        config: the run's settings (``config.TrainConfig``; ``main.py``'s flags). ``train``
+            reads ``her_type``, ``num_epochs``, ``num_episodes``, ``num_relabeled``,
+            ``opt_steps``, ``batch_size``, ``buffer_size``, ``gamma``, ``lr``, ``hidden_dim``,
+            ``q_network``, ``epsilon``, ``device``, ``random_seed`` and ``log_interval``.
+            Above 0, ``epsilon`` makes collecting explore, and the logged success rate and total
+            reward then come from ``num_episodes`` extra greedy episodes, which are not stored.
         steps_per_episode: the most steps of one episode.
-        num_relabeled: relabeled copies per transition for ``future`` and ``random``.
-        num_episodes: episodes collected per epoch.
-        opt_steps: gradient steps per epoch.
-        batch_size: transitions per gradient step.
-        buffer_size: capacity of the replay buffer, in transitions.
-        gamma: discount factor, in (0, 1].
-        lr: Adam learning rate.
-        hidden_dim: width of the Q-network's hidden layer.
-        q_network: which Q-network, a name from ``q_network.Q_NETWORKS``; ``"mlp"`` is
-            ``QNetwork``, the assignment's network.
-        epsilon: probability of a random action while collecting episodes; 0 (the 2021
-            assignment) always acts greedily. Above 0, the logged success rate and total reward
-            come from ``num_episodes`` extra greedy episodes, which are not stored.
         buffer_dtype: dtype the replay buffer stores observations in; ``np.uint8`` is exact for
             bit vectors and takes a quarter of the memory of float32.
-        device: torch device of the networks, e.g. ``"cpu"`` or ``"cuda"``.
-        seed: seeds the env, the relabeling, the buffer sampling and the network initialisation.
-        log_interval: write TensorBoard scalars every this many epochs.
-        flags: the settings to record in ``config.json`` and TensorBoard (defaults to the
-            arguments of this call).
         progress: show a progress bar (True), print a line every tenth of the run (False), or
             choose by whether stderr is a terminal (None).
 
     Returns:
         A ``TrainResult`` with the per-epoch statistics and the trained Q-network.
     """
-    her_type = HERType(her_type)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if flags is None:
-        flags = {
-            "her_type": her_type.value, "num_epochs": num_epochs,
-            "steps_per_episode": steps_per_episode, "num_relabeled": num_relabeled,
-            "num_episodes": num_episodes, "opt_steps": opt_steps, "batch_size": batch_size,
-            "buffer_size": buffer_size, "gamma": gamma, "lr": lr, "hidden_dim": hidden_dim,
-            "epsilon": epsilon, "device": device, "seed": seed,
-        }
-    device = torch.device(device)
-    if device.type == "cpu":
-        # A network this small trains as fast on one thread as on several: the work per layer is
-        # too little to pay for the threads' synchronisation, which can also slow it down.
-        torch.set_num_threads(1)
-        # Adam's moment estimates of dead ReLU units decay into denormal floats, which the CPU
-        # handles very slowly; flushing them to zero changes values below 1e-38 only.
-        torch.set_flush_denormal(True)
-
+    her_type = HERType(config.her_type)
+    device = torch.device(config.device)
+    seed = config.random_seed
     seed_everything(seed)
     env.reset(seed=seed)
     env.action_space.seed(seed)
 
     state_dim = env.observation_space["observation"].shape[0]
     num_actions = env.action_space.n
-    q_net = build_q_network(q_network, state_dim, num_actions, hidden_dim).to(device)
-    target_net = build_q_network(q_network, state_dim, num_actions, hidden_dim).to(device)
+    kind, hidden_dim = config.q_network, config.hidden_dim
+    q_net = build_q_network(kind, state_dim, num_actions, hidden_dim).to(device)
+    target_net = build_q_network(kind, state_dim, num_actions, hidden_dim).to(device)
     copy_to_target(q_net, target_net)
-    behaviour_net = EpsilonGreedy(q_net, epsilon, seed) if epsilon > 0 else q_net
-    optimizer = torch.optim.Adam(q_net.parameters(), lr=lr, fused=True)
-    replay_buffer = ReplayBuffer(buffer_size, 2 * state_dim, seed=seed, storage_dtype=buffer_dtype)
+    behaviour_net = EpsilonGreedy(q_net, config.epsilon, seed) if config.epsilon > 0 else q_net
+    optimizer = torch.optim.Adam(q_net.parameters(), lr=config.lr, fused=True)
+    replay_buffer = ReplayBuffer(config.buffer_size, 2 * state_dim, seed=seed,
+                                 storage_dtype=buffer_dtype)
 
     def reward_function(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> float:
         return env.compute_reward(achieved_goal, desired_goal, None)
 
-    # config.json says which code made the run and how far it got: running now, and complete,
-    # interrupted or crashed once it ends (see run_records.py).
-    provenance = run_records.new_provenance(num_epochs)
-    run_records.write_config(run_dir, flags, provenance)
-    # Flushed every 10 s (not the default 120 s) so TensorBoard follows a run closely.
-    writer = SummaryWriter(log_dir=str(run_dir), flush_secs=10)
-    writer.add_text("flags", "\n".join(f"    {k}: {v}" for k, v in flags.items()))
-    checkpoint_path = run_dir / "q_network.pt"
-
-    if progress is None:
-        progress = sys.stderr.isatty()
-    epochs = tqdm(range(num_epochs), desc="epochs", disable=not progress, dynamic_ncols=True)
-    print_every = max(1, num_epochs // 10)
-    history: list[EpochStats] = []
+    flags = config.to_dict() | {"steps_per_episode": steps_per_episode,
+                                "buffer_dtype": np.dtype(buffer_dtype).name}
     env_steps = 0
-    interrupted = False
-    try:
-        for epoch in epochs:
+    with RunLog(Path(run_dir), flags, config.num_epochs, q_net,
+                log_interval=config.log_interval, progress=progress) as log:
+        for epoch in log.epochs():
             start = time.perf_counter()
             successes = 0
             total_reward = 0.0
-            for _ in range(num_episodes):
+            # 1-2. Collect episodes and store them, relabeled as her_type says.
+            for _ in range(config.num_episodes):
                 episode_experience, episodic_return, succeeded = run_episode(
                     env, behaviour_net, steps_per_episode
                 )
-                update_replay_buffer(
-                    replay_buffer, episode_experience, her_type, reward_function, num_relabeled
-                )
+                update_replay_buffer(replay_buffer, episode_experience, her_type,
+                                     reward_function, config.num_relabeled)
                 env_steps += len(episode_experience)
-                if epsilon == 0:  # greedy episodes: they are also the evaluation
+                if config.epsilon == 0:  # greedy episodes: they are also the evaluation
                     successes += int(succeeded)
                     total_reward += episodic_return
-            if epsilon > 0:  # exploring episodes say little of the greedy policy: evaluate it
-                for _ in range(num_episodes):
+            if config.epsilon > 0:  # exploring episodes say little of the greedy policy
+                for _ in range(config.num_episodes):
                     _, episodic_return, succeeded = run_episode(env, q_net, steps_per_episode)
                     successes += int(succeeded)
                     total_reward += episodic_return
 
+            # 3-4. Learn from the buffer, then refresh the target network.
             td_loss = optimize_q_network(q_net, target_net, optimizer, replay_buffer,
-                                         opt_steps, batch_size, gamma, device)
+                                         config.opt_steps, config.batch_size, config.gamma,
+                                         device)
             copy_to_target(q_net, target_net)
 
-            stats = EpochStats(
+            # 5. Log the epoch.
+            log.record(EpochStats(
                 epoch=epoch,
-                success_rate=successes / num_episodes,
+                success_rate=successes / config.num_episodes,
                 total_reward=total_reward,
                 td_loss=td_loss,
                 seconds=time.perf_counter() - start,
                 env_steps=env_steps,
-            )
-            with run_records.interrupts_held():  # Ctrl-C waits: an epoch is logged whole
-                history.append(stats)
-                if epoch % log_interval == 0 or epoch == num_epochs - 1:
-                    _log_scalars(writer, stats)
-            if progress:
-                epochs.set_postfix(success=f"{stats.success_rate:.2f}",
-                                   reward=f"{stats.total_reward:.1f}")
-            elif (epoch + 1) % print_every == 0:
-                print(f"epoch {epoch + 1}/{num_epochs}  success {stats.success_rate:.2f}  "
-                      f"total reward {stats.total_reward:.1f}  td loss {stats.td_loss:.4f}",
-                      flush=True)
-            if (epoch + 1) % print_every == 0:  # how far a run got, even if it is killed
-                provenance["epochs_completed"] = len(history)
-                run_records.write_config(run_dir, flags, provenance)
-    except KeyboardInterrupt:
-        interrupted = True
-        print(f"\ninterrupted after {len(history)} epochs", file=sys.stderr, flush=True)
-    except Exception as error:
-        provenance["error"] = run_records.one_line(error)
-        raise
-    finally:
-        epochs.close()
-        if provenance["error"] is not None:
-            status = "crashed"
-        else:
-            status = "complete" if len(history) == num_epochs else "interrupted"
-        provenance.update(status=status, epochs_completed=len(history), ended=run_records.now())
-        torch.save(
-            {"q_network": q_net.state_dict(), "flags": flags, "epochs_completed": len(history),
-             "history": [asdict(s) for s in history], "provenance": provenance},
-            checkpoint_path,
-        )
-        run_records.write_config(run_dir, flags, provenance)
-        writer.close()
-    return TrainResult(history, q_net, interrupted, checkpoint_path)
-
-
-def _log_scalars(writer: SummaryWriter, stats: EpochStats) -> None:
-    writer.add_scalar("eval_metrics/total_reward", stats.total_reward, stats.epoch)
-    writer.add_scalar("eval_metrics/success_rate", stats.success_rate, stats.epoch)
-    writer.add_scalar("train_metrics/td_loss", stats.td_loss, stats.epoch)
-    writer.add_scalar("timing/epoch_seconds", stats.seconds, stats.epoch)
-    writer.add_scalar("timing/env_steps", stats.env_steps, stats.epoch)
+            ))
+    return TrainResult(log.history, q_net, log.interrupted, log.checkpoint_path)

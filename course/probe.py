@@ -655,9 +655,12 @@ def probe_train(args: dict[str, Any], request: dict[str, Any]) -> dict[str, Any]
     given.run_episode = run_episode
     with tempfile.TemporaryDirectory(dir=".") as run_dir:
         try:
-            result = given.train(env, run_dir, num_epochs=args["num_epochs"],
-                                 her_type=args["her_type"], steps_per_episode=args["num_bits"],
-                                 num_episodes=args["num_episodes"], seed=args["seed"],
+            settings = given.TrainConfig(num_epochs=args["num_epochs"],
+                                         her_type=args["her_type"],
+                                         num_episodes=args["num_episodes"],
+                                         random_seed=args["seed"])
+            given.configure_torch(settings.device)
+            result = given.train(env, run_dir, settings, steps_per_episode=args["num_bits"],
                                  progress=False)
         except BaseException as error:
             raise StudentError(describe_error(error)) from None

@@ -1,5 +1,6 @@
 """End-to-end training: HER learns, runs are reproducible, the logs hold the handout's tags."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -10,10 +11,13 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from bit_flip_env import BitFlipEnv
+from config import TrainConfig
 from q_network import QNetwork
-from trainer import EpsilonGreedy, train
+from trainer import EpsilonGreedy, configure_torch, train
 
 student_code = pytest.mark.student_code  # trains, so it runs the students' code
+
+slow = pytest.mark.slow  # trains or runs main.py: more than a few seconds
 
 REPO = Path(__file__).resolve().parent.parent
 HANDOUT_TAGS = {"eval_metrics/total_reward", "eval_metrics/success_rate", "train_metrics/td_loss"}
@@ -26,11 +30,15 @@ def read_scalars(run_dir):
             events.Tags()["scalars"]}
 
 
-def train_bits(tmp_path, name, num_bits, num_epochs, her_type, seed=42, **kwargs):
-    return train(BitFlipEnv(num_bits), tmp_path / name, num_epochs=num_epochs, her_type=her_type,
-                 steps_per_episode=num_bits, seed=seed, progress=False, **kwargs)
+def train_bits(tmp_path, name, num_bits, num_epochs, her_type, seed=42, **settings):
+    config = TrainConfig(num_bits=num_bits, num_epochs=num_epochs, her_type=her_type,
+                         random_seed=seed, **settings)
+    configure_torch(config.device)  # as main.py does
+    return train(BitFlipEnv(num_bits), tmp_path / name, config, steps_per_episode=num_bits,
+                 progress=False)
 
 
+@slow
 @student_code
 def test_six_bits_with_final_reaches_full_success_within_100_epochs(tmp_path):
     result = train_bits(tmp_path, "run", 6, 100, "final")
@@ -39,6 +47,7 @@ def test_six_bits_with_final_reaches_full_success_within_100_epochs(tmp_path):
     assert np.mean(success[-10:]) >= 0.9
 
 
+@slow
 @student_code
 def test_no_hindsight_on_15_bits_stays_at_zero_success(tmp_path):
     result = train_bits(tmp_path, "run", 15, 50, "no_hindsight")
@@ -46,6 +55,7 @@ def test_no_hindsight_on_15_bits_stays_at_zero_success(tmp_path):
     assert all(s.total_reward == -16 * 15 for s in result.history)
 
 
+@slow
 @student_code
 @pytest.mark.parametrize("her_type", ["final", "future", "random"])
 def test_same_command_gives_identical_scalars(tmp_path, her_type):
@@ -142,3 +152,25 @@ def test_exploring_runs_log_separate_greedy_episodes_and_are_reproducible(tmp_pa
     assert [s.td_loss for s in first.history] != [s.td_loss for s in greedy.history]
     for stats in first.history:
         assert -16 * 5 <= stats.total_reward <= -16  # 16 evaluation episodes, as without it
+
+
+@student_code
+def test_config_json_records_every_setting_of_a_direct_train_call(tmp_path):
+    train_bits(tmp_path, "run", 4, 2, "final", q_network="mlp_deep")
+    recorded = json.loads((tmp_path / "run" / "config.json").read_text())
+    settings = TrainConfig(num_bits=4, num_epochs=2, her_type="final", random_seed=42,
+                           q_network="mlp_deep").to_dict()
+    assert {name: recorded[name] for name in settings} == settings
+    assert (recorded["steps_per_episode"], recorded["buffer_dtype"]) == (4, "float32")
+
+
+@student_code
+def test_train_leaves_the_processes_torch_settings_alone(tmp_path):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        train(BitFlipEnv(3), tmp_path / "run", TrainConfig(num_epochs=1), steps_per_episode=3,
+              progress=False)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)
