@@ -6,7 +6,8 @@
 
 For each handout run it finds (the newest run of each configuration and seed that completed with
 your current ``trainer.py`` and ``run_episode.py``, as ``plot_results.py`` chooses them), it
-compares three numbers with the band that runs of correct solutions fall in, over several seeds
+compares three numbers (``run_metrics.RunMetrics``, the numbers ``experiments.py`` prints too)
+with the band that runs of correct solutions fall in, over several seeds
 (``expected_results.json``):
 
 - the success rate averaged over the last 50 epochs;
@@ -18,7 +19,9 @@ For 15 bits it also checks the order of the four runs of one seed: no HER below 
 and future, and the three HER runs close to each other. A run outside its band is reported with
 how far outside it is and which part of the code to look at first. It prints a table, and exits
 with 0 only when every handout run found is within its band (1 if not, 2 for bad input).
-A run with other flags than the handout's has no band and is not checked.
+A run with other flags than the handout's has no band and is not checked. Nor is a handout run
+whose band cannot tell a correct solution from a wrong one: the report shows its numbers and
+says why (the reason is in ``expected_results.json``).
 """
 
 from __future__ import annotations
@@ -29,65 +32,28 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
-from main import OneLineErrorParser, integer_at_least
-from main import build_parser as main_parser
-from run_records import RunFolder, choose_runs, find_run_folders, load_scalars, package_versions
+from command_line import OneLineErrorParser, fail, integer_at_least
+from experiments import DEFAULT_LOG_ROOT, no_such_folder, select_runs
+from run_metrics import (
+    HEADINGS,
+    RunFolder,
+    choose_runs,
+    find_run_folders,
+    metrics_of_folder,
+    other_flags,
+)
+from run_records import package_versions
 
 REPO = Path(__file__).resolve().parent
 BANDS_FILE = REPO / "expected_results.json"
-LAST_EPOCHS = 50  # the success rate and total reward are averaged over this many last epochs
-WINDOW = 50  # the "first epoch reaching 0.9" uses the mean over this many epochs
-LEVEL = 0.9
 MIN_SEEDS = 5  # a run's band is checked only if it was measured over this many seeds
-SUCCESS = "eval_metrics/success_rate"
-REWARD = "eval_metrics/total_reward"
-METRICS = ("success", "first_090", "reward")
-METRIC_NAMES = {"success": "success, last 50 epochs", "first_090": "first epoch 50-mean ≥ 0.9",
-                "reward": "total reward, last 50 epochs"}
+METRICS = ("success", "first_090", "reward")  # the fields of run_metrics.RunMetrics, in order
 
 
 class CheckError(Exception):
     """Bad input (a missing folder, no handout run, an unreadable bands file): one line."""
-
-
-# ---------------------------------------------------------------------------------------------
-# The three numbers of a run.
-
-def run_metrics(success: Sequence[float], reward: Sequence[float]) -> dict[str, Any]:
-    """The numbers the bands are about, from the per-epoch success rates and total rewards.
-
-    ``first_090`` is the first epoch e (counted from 0, e >= 49) whose mean success rate over
-    epochs e-49..e is at least 0.9, or None if there is none.
-    """
-    if not len(success) or not len(reward):
-        raise ValueError("no epochs logged")
-    last_success = list(success[-LAST_EPOCHS:])
-    last_reward = list(reward[-LAST_EPOCHS:])
-    first = None
-    running = sum(success[:WINDOW - 1])
-    for epoch in range(WINDOW - 1, len(success)):
-        running += success[epoch]
-        if running / WINDOW >= LEVEL - 1e-9:  # 1e-9: 45 of 50 epochs at 1.0 is exactly 0.9
-            first = epoch
-            break
-        running -= success[epoch - WINDOW + 1]
-    return {"success": sum(last_success) / len(last_success),
-            "reward": sum(last_reward) / len(last_reward), "first_090": first}
-
-
-def metrics_of_folder(run_dir: Path) -> dict[str, Any]:
-    """``run_metrics`` of a run folder's TensorBoard events (epochs in order)."""
-    scalars = load_scalars(run_dir)
-    if SUCCESS not in scalars or REWARD not in scalars:
-        raise CheckError(f"{run_dir}: no {SUCCESS} or {REWARD} in its TensorBoard events")
-    series = []
-    for tag in (SUCCESS, REWARD):
-        epochs, values = scalars[tag]
-        series.append([float(values[i]) for i in sorted(range(len(epochs)),
-                                                        key=lambda i: epochs[i])])
-    return run_metrics(*series)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,7 +71,7 @@ def load_bands(path: Path = BANDS_FILE) -> dict[str, Any]:
 def handout_run(config: dict[str, Any], bands: dict[str, Any]) -> dict[str, Any] | None:
     """The bands entry of the handout run this config is, or None (another run, or other
     flags than the handout's)."""
-    if changed_flags(config, vars(main_parser().parse_args([]))):
+    if other_flags(config):
         return None
     for entry in [*bands["runs"], *unmeasured_entries(bands)]:
         same = all(config.get(key) == entry[key] for key in ("env", "num_epochs", "her_type"))
@@ -114,24 +80,20 @@ def handout_run(config: dict[str, Any], bands: dict[str, Any]) -> dict[str, Any]
     return None
 
 
+def checked_entry(config: dict[str, Any], bands: dict[str, Any]) -> bool:
+    """Whether this config is a handout run that the bands check (not one marked not checked)."""
+    entry = handout_run(config, bands)
+    return entry is not None and not entry.get("not_checked")
+
+
 def unmeasured_entries(bands: dict[str, Any]) -> list[dict[str, Any]]:
     """An entry without seeds for each handout run the bands file has no band for yet, so that
     such a run is reported as "no band yet", not as a run with other flags."""
-    from experiments import select_runs  # imported here: experiments.py imports this module
-
     known = {(e["env"], e["num_bits"], e["num_epochs"], e["her_type"]) for e in bands["runs"]}
     return [{"name": spec.name.rsplit("_seed", 1)[0], "env": spec.env, "num_bits": spec.num_bits,
              "num_epochs": spec.num_epochs, "her_type": spec.her_type, "seeds": []}
             for spec in select_runs(["all"])
             if (spec.env, spec.num_bits, spec.num_epochs, spec.her_type) not in known]
-
-
-def changed_flags(config: dict[str, Any], defaults: dict[str, Any]) -> list[str]:
-    """The training flags of ``config`` that differ from main.py's defaults."""
-    free = ("env", "num_bits", "num_epochs", "her_type", "random_seed", "run_name", "log_dir",
-            "device", "log_interval")
-    return [f"{key}={value}" for key, value in sorted(config.items())
-            if key in defaults and key not in free and defaults[key] != value]
 
 
 def outside(metric: str, value: Any, band: dict[str, Any]) -> str | None:
@@ -178,15 +140,14 @@ SUCCEEDED = ("look first at run_episode.py: how `succeeded` is set (a success at
              "the episode counts)")
 RETURN = ("look first at run_episode.py: the reward added to episodic_return at each step, and "
           "that the loop continues from next_state")
-EPISODE = ("look first at run_episode.py: the greedy action (argmax of q_net over "
-           "concat(state, goal)), the transition appended, and that the loop continues from "
-           "next_state and stops when the episode ends")
+EPISODE = ("look first at run_episode.py: which action is taken at each step, what each "
+           "transition holds, where the next step starts from and when the episode ends")
 
 
 def relabel_hint(her_type: str) -> str:
-    return (f"look first at trainer.py, update_replay_buffer's '{her_type}' branch: that its "
-            "relabeled copies are added, with new_goal in both observations and the reward "
-            "env_reward_function(next_state, new_goal)")
+    return (f"look first at trainer.py, update_replay_buffer's '{her_type}' branch: whether its "
+            "relabeled copies are added, which goal each copy's two observations carry, and "
+            "which reward is stored for that goal")
 
 
 def draw_hint(her_type: str) -> str:
@@ -285,8 +246,9 @@ def describe(entry: dict[str, Any]) -> str:
     return f"{size}, {her}"
 
 
-def table(checked: Sequence[Checked]) -> str:
-    rows = ["| run | seed | " + " | ".join(METRIC_NAMES[m] for m in METRICS) + " | verdict |",
+def table(checked: Sequence[Checked], not_checked: Sequence[tuple[Checked, str]] = ()) -> str:
+    """One row per run: its numbers with their bands (or "not checked") and the verdict."""
+    rows = ["| run | seed | " + " | ".join(HEADINGS[m] for m in METRICS) + " | verdict |",
             "|---|---|" + "---|" * len(METRICS) + "---|"]
     for item in checked:
         cells = []
@@ -296,24 +258,51 @@ def table(checked: Sequence[Checked]) -> str:
                          f"({band_text(metric, item.entry['bands'][metric])})")
         rows.append(f"| {describe(item.entry)} | {item.run.seed} | {' | '.join(cells)} | "
                     f"{'in band' if item.ok else 'OUT OF BAND'} |")
+    for item, _ in not_checked:
+        cells = [value_text(metric, item.values[metric]) for metric in METRICS]
+        rows.append(f"| {describe(item.entry)} | {item.run.seed} | {' | '.join(cells)} | "
+                    "not checked |")
     return "\n".join(rows)
+
+
+def handout_order(bands: dict[str, Any]) -> list[str]:
+    return [entry["name"] for entry in bands["runs"]]
+
+
+def package_note(entries: Sequence[dict[str, Any]], bands: dict[str, Any]) -> str | None:
+    """A note naming the packages whose versions differ from those the ``entries``' bands were
+    measured with, or None."""
+    ours = package_versions()
+    measurements = {str(m.get("id")): m for m in bands.get("measurements", [])}
+    differ: list[str] = []
+    for entry in entries:
+        theirs = measurements.get(str(entry.get("measurement")), {}).get("packages", {})
+        differ += [f"{name} {ours.get(name)} (bands: {version})"
+                   for name, version in theirs.items()
+                   if name != "python" and ours.get(name) != version
+                   and f"{name} {ours.get(name)} (bands: {version})" not in differ]
+    if not differ:
+        return None
+    return "note: the bands were measured with other package versions: " + ", ".join(differ)
 
 
 def check(folders: Sequence[str], bands: dict[str, Any], min_seeds: int = MIN_SEEDS
           ) -> tuple[str, bool]:
     """The report of the runs in ``folders`` and whether all of them are in band.
 
-    A band measured over fewer than ``min_seeds`` seeds is shown as not measured yet.
+    A band measured over fewer than ``min_seeds`` seeds is shown as not measured yet; an entry
+    with a ``not_checked`` reason is shown with its numbers and that reason.
     """
     paths: list[Path] = []
     for name in folders:
         folder = Path(name)
         if not folder.is_dir():
-            raise CheckError(f"no such folder: {folder}")
+            raise CheckError(no_such_folder(folder))
         paths += [path for path in find_run_folders(folder) if path not in paths]
     chosen, left_out = choose_runs(paths)
     lines: list[str] = []
     checked: list[Checked] = []
+    not_checked: list[tuple[Checked, str]] = []
     unmeasured: list[str] = []
     not_handout = 0
     for run in chosen:
@@ -326,24 +315,29 @@ def check(folders: Sequence[str], bands: dict[str, Any], min_seeds: int = MIN_SE
                               f"{len(entry['seeds'])} seeds only, not checked")
             continue
         try:
-            values = metrics_of_folder(run.path)
-        except (CheckError, ValueError) as error:
+            values = metrics_of_folder(run.path).to_dict()
+        except ValueError as error:
             lines.append(f"not checked {run.path}: {error}")
             continue
-        checked.append(check_run(run, entry, values))
+        if entry.get("not_checked"):
+            not_checked.append((Checked(run, entry, values), entry["not_checked"]))
+        else:
+            checked.append(check_run(run, entry, values))
     # A handout run left out (stale, crashed, unfinished) with no newer run of its seed has not
     # been checked: the check does not pass until it is rerun.
     covered = {(run.configuration, json.dumps(run.seed)) for run in chosen}
-    unchecked = [run for run in left_out if run.config and handout_run(run.config, bands)
+    unchecked = [run for run in left_out if run.config and checked_entry(run.config, bands)
                  and (run.configuration, json.dumps(run.seed)) not in covered
                  and not run.reason.startswith("an older run")]
-    if not checked and not unchecked and not unmeasured:
+    if not checked and not unchecked and not unmeasured and not not_checked:
         raise CheckError(f"no handout run found in {', '.join(folders)}"
                          + (f" ({not_handout} runs with other flags)" if not_handout else "")
-                         + "; run them with python experiments.py all")
-    order = sorted(checked, key=lambda c: ([e["name"] for e in bands["runs"]].index(
-        c.entry["name"]), str(c.run.seed)))
-    lines.insert(0, table(order))
+                         + f"; run them with python experiments.py all, which writes them into "
+                           f"{DEFAULT_LOG_ROOT}/")
+    names = handout_order(bands)
+    order = sorted(checked, key=lambda c: (names.index(c.entry["name"]), str(c.run.seed)))
+    not_checked.sort(key=lambda pair: (names.index(pair[0].entry["name"]), str(pair[0].run.seed)))
+    lines.insert(0, table(order, not_checked))
     for item in order:
         if not item.ok:
             where = "; ".join(p for p in item.problems.values() if p is not None)
@@ -353,16 +347,15 @@ def check(folders: Sequence[str], bands: dict[str, Any], min_seeds: int = MIN_SE
     lines += [f"\nORDER {failure}" for failure in order_failures]
     for run in unchecked:
         lines.append(f"\nNOT CHECKED {run.path}: {run.reason}; run it again")
+    for reason in dict.fromkeys(f"{describe(item.entry)}: {why}" for item, why in not_checked):
+        lines.append(f"\nnot checked, {reason}")
     lines += unmeasured
     if not_handout:
         lines.append(f"\n{not_handout} runs with other flags than the handout's have no band "
                      "and were not checked")
-    ours, theirs = package_versions(), bands.get("measured", {}).get("packages", {})
-    differ = [f"{name} {ours.get(name)} (bands: {version})" for name, version in theirs.items()
-              if name != "python" and ours.get(name) != version]
-    if differ:
-        lines.append("\nnote: the bands were measured with other package versions: "
-                     + ", ".join(differ))
+    note = package_note([item.entry for item in order], bands)
+    if note:
+        lines.append(f"\n{note}")
     passed = all(item.ok for item in order) and not order_failures and not unchecked
     found = len(order)
     summary = f"{sum(item.ok for item in order)} of {found} handout runs within their bands"
@@ -372,16 +365,11 @@ def check(folders: Sequence[str], bands: dict[str, Any], min_seeds: int = MIN_SE
     if unchecked:
         summary += f"; {len(unchecked)} run{'s' if len(unchecked) > 1 else ''} not checked"
     if not order and not unchecked:
-        # Only runs whose band has too few seeds: nothing was checked, so nothing passed.
+        # Only runs without a band to check: nothing was checked, so nothing passed.
         lines.append("\nno handout run had a band to check it against: NOT CHECKED")
         return "\n".join(lines), False
     lines.append(f"\n{summary}: {'PASS' if passed else 'FAIL'}")
     return "\n".join(lines), passed
-
-
-def fail(message: str) -> NoReturn:
-    print(f"check_results.py: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -404,7 +392,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         report, passed = check(args.log_root, load_bands(Path(args.bands)), args.min_seeds)
     except CheckError as error:
-        fail(str(error))
+        fail("check_results.py", str(error))
     print(report)
     return 0 if passed else 1
 

@@ -13,8 +13,10 @@ done and is skipped. Any other folder of that name is deleted and its run starts
 line saying why: it is stale (it completed with other code in those files: you changed them
 since), it crashed, or it did not finish. ``--force`` reruns every run. A run that fails is
 reported with the end of its error output and the other runs go on. At the end a table gives,
-for each run, the success rate and total reward averaged over its last 50 epochs (mean ± std
-over seeds) and its wall time. Make the figures with ``plot_results.py``.
+for each run, the numbers ``check_results.py`` checks (``run_metrics``: the success rate and
+total reward averaged over its last 50 epochs, mean ± std over seeds, and the first epoch whose
+50-epoch mean success rate reaches 0.9) and its wall time. Make the figures with
+``plot_results.py``.
 """
 
 from __future__ import annotations
@@ -30,17 +32,20 @@ import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from main import HER_TYPES, OneLineErrorParser, default_run_name, integer_at_least
-from run_records import classify, read_config, student_code_hashes
+from command_line import OneLineErrorParser, integer_at_least
+from config import DEFAULTS, HER_TYPES, TrainConfig
+from run_metrics import HEADINGS, LAST_EPOCHS, RunMetrics, classify, metrics_of_folder
+from run_records import read_config, student_code_hashes
 
 REPO = Path(__file__).resolve().parent
 DEFAULT_LOG_ROOT = "logs/experiments"
-FIRST_SEED = 42  # the seed main.py uses by default; --seeds N adds 43, 44, ...
-LAST_EPOCHS = 50  # the summary averages this many final epochs, as the expected results do
+FIRST_SEED = DEFAULTS.random_seed  # main.py's default seed; --seeds N adds 43, 44, ...
+WHERE_RUNS_ARE = (f"experiments.py writes its runs into {DEFAULT_LOG_ROOT}/<run name>, "
+                  f"main.py into {DEFAULTS.log_dir}/<run name> unless --log_dir says otherwise")
 MARKER = "experiment.json"  # written into a run folder when its run finished: command, wall time
 
 
@@ -57,8 +62,8 @@ class RunSpec:
     @property
     def name(self) -> str:
         """The run folder's name: the one main.py would choose for these flags."""
-        return default_run_name(argparse.Namespace(
-            env=self.env, num_bits=self.num_bits, her_type=self.her_type, random_seed=self.seed))
+        return TrainConfig(env=self.env, num_bits=self.num_bits, num_epochs=self.num_epochs,
+                           her_type=self.her_type, random_seed=self.seed).run_name_or_default()
 
     @property
     def setting(self) -> RunSpec:
@@ -123,6 +128,14 @@ def problems_of(run: RunSpec) -> list[str]:
             [other.setting for other in runs]]
 
 
+def no_such_folder(path: Path) -> str:
+    """The error for a folder of runs that does not exist, saying where the runs are."""
+    guess = Path(DEFAULT_LOG_ROOT) / path.name
+    if path.name and guess.is_dir() and guess.resolve() != path.resolve():
+        return f"no such folder: {path}; did you mean {guess}? ({WHERE_RUNS_ARE})"
+    return f"no such folder: {path} ({WHERE_RUNS_ARE})"
+
+
 def main_script() -> str:
     """How to name main.py on the command line: relative when running from the repository."""
     return "main.py" if Path.cwd().resolve() == REPO else str(REPO / "main.py")
@@ -136,24 +149,6 @@ def main_command(run: RunSpec, log_root: str, python: str = "python") -> list[st
 
 # ---------------------------------------------------------------------------------------------
 # Which runs are done: config.json records how each run ended and with which code.
-
-def read_checkpoint(run_dir: Path) -> dict[str, Any] | None:
-    """The flags, ``epochs_completed`` and per-epoch history saved in ``q_network.pt``, or None.
-
-    main.py saves the checkpoint after its last epoch and on Ctrl-C, so a missing or unreadable
-    file means the run never got that far (killed, or crashed).
-    """
-    path = run_dir / "q_network.pt"
-    if not path.is_file():
-        return None
-    import torch  # imported here: a dry run or a bad flag should not wait for torch
-
-    try:
-        # weights_only: the checkpoint holds only tensors, numbers, strings, lists and dicts.
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # a file cut short by a kill: the run is unfinished, whatever the error
-        return None
-
 
 def matches(run: RunSpec, flags: dict[str, Any]) -> bool:
     """Whether a run folder's saved flags are those of ``run``."""
@@ -206,7 +201,7 @@ def plan_runs(runs: Sequence[RunSpec], log_root: Path, force: bool = False
         if state == "done" and not force:
             run_dir = log_root / run.name
             finished.append(RunResult(run, "skipped", load_wall_seconds(run_dir),
-                                      history=load_history(run_dir)))
+                                      metrics=load_metrics(run_dir)))
         elif state == "conflict":
             conflicts.append(RunResult(run, "failed", message=(
                 f"{why}; move it away or choose another --log_root")))
@@ -239,7 +234,7 @@ class RunResult:
     status: str  # "done", "skipped" (finished earlier), "failed" or "interrupted"
     wall_seconds: float | None = None  # None if unknown: a finished folder without a marker
     message: str = ""  # why it failed: exit status and the end of its stderr
-    history: list[dict[str, float]] = field(default_factory=list)  # per-epoch stats, if finished
+    metrics: RunMetrics | None = None  # of its logged scalars, if it finished
 
 
 class Runner:
@@ -284,7 +279,7 @@ class Runner:
             (self.log_root / run.name / MARKER).write_text(json.dumps(marker, indent=2) + "\n")
         except OSError:
             pass
-        return RunResult(run, "done", wall, history=load_history(self.log_root / run.name))
+        return RunResult(run, "done", wall, metrics=load_metrics(self.log_root / run.name))
 
     def stop(self) -> None:
         """Stop every running process; their runs count as interrupted and rerun next time."""
@@ -320,9 +315,12 @@ def tail(text: str, lines: int = 15) -> str:
     return "\n".join(f"    {line}" for line in kept) if kept else "    (no output on stderr)"
 
 
-def load_history(run_dir: Path) -> list[dict[str, float]]:
-    checkpoint = read_checkpoint(run_dir)
-    return list(checkpoint.get("history", [])) if checkpoint else []
+def load_metrics(run_dir: Path) -> RunMetrics | None:
+    """The run's ``RunMetrics``, or None if it logged no epoch."""
+    try:
+        return metrics_of_folder(run_dir)
+    except ValueError:
+        return None
 
 
 def load_wall_seconds(run_dir: Path) -> float | None:
@@ -337,25 +335,14 @@ def progress_line(result: RunResult) -> str:
         return f"FAILED {result.run.name} ({result.message.splitlines()[0]})"
     if result.status == "interrupted":
         return f"interrupted {result.run.name}"
-    stats = last_epochs(result.history)
-    scores = (f"success {stats['success']:.2f}, total reward {stats['reward']:.1f}"
-              if stats else "no history")
-    return f"done {result.run.name} in {result.wall_seconds:.1f} s: {scores} (last 50 epochs)"
+    metrics = result.metrics
+    scores = (f"success {metrics.success:.2f}, total reward {metrics.reward:.1f} "
+              f"(last {LAST_EPOCHS} epochs)" if metrics else "no epochs logged")
+    return f"done {result.run.name} in {result.wall_seconds:.1f} s: {scores}"
 
 
 # ---------------------------------------------------------------------------------------------
 # The summary table.
-
-def last_epochs(history: Sequence[dict[str, float]]) -> dict[str, float] | None:
-    """Success rate and total reward averaged over the last 50 epochs, and the first epoch whose
-    success rate reached 0.9 (-1 if none did); None for an empty history."""
-    last = history[-LAST_EPOCHS:]
-    if not last:
-        return None
-    first = next((s["epoch"] for s in history if s["success_rate"] >= 0.9), -1)
-    return {"success": sum(s["success_rate"] for s in last) / len(last),
-            "reward": sum(s["total_reward"] for s in last) / len(last), "first_090": first}
-
 
 def mean_std(values: Sequence[float], digits: int) -> str:
     """``mean ± std`` over seeds (population std); the mean alone for one seed."""
@@ -368,22 +355,22 @@ def mean_std(values: Sequence[float], digits: int) -> str:
 
 def summary_table(results: Sequence[RunResult]) -> str:
     """A Markdown table, one row per run setting (seeds together), in handout order."""
-    rows = ["| run | problems | seeds | success, last 50 epochs | total reward, last 50 epochs "
-            "| first epoch with success ≥ 0.9 | wall s per seed |", "|---|---|---|---|---|---|---|"]
+    rows = [f"| run | problems | seeds | {HEADINGS['success']} | {HEADINGS['reward']} "
+            f"| {HEADINGS['first_090']} | wall s per seed |", "|---|---|---|---|---|---|---|"]
     settings: dict[RunSpec, list[RunResult]] = {}
     for result in sorted(results, key=lambda r: r.run.seed):
         settings.setdefault(result.run.setting, []).append(result)
     order = [run.setting for run in select_runs(["all"])]
     for setting in sorted(settings, key=lambda s: order.index(s) if s in order else len(order)):
         group = settings[setting]
-        finished = [r for r in group if r.status in ("done", "skipped") and r.history]
-        stats = [last_epochs(r.history) for r in finished]
+        finished = [r for r in group if r.status in ("done", "skipped") and r.metrics]
+        metrics = [r.metrics for r in finished]
         not_finished = [f"{r.run.seed} {r.status}" for r in group if r not in finished]
-        if stats:
-            success = mean_std([s["success"] for s in stats], 3)
-            reward = mean_std([s["reward"] for s in stats], 1)
-            first = ", ".join(str(s["first_090"]) if s["first_090"] >= 0 else "never"
-                              for s in stats)
+        if metrics:
+            success = mean_std([m.success for m in metrics], 3)
+            reward = mean_std([m.reward for m in metrics], 1)
+            first = ", ".join("never" if m.first_090 is None else str(m.first_090)
+                              for m in metrics)
         else:
             success = reward = first = "—"
         walls = [r.wall_seconds for r in finished if r.wall_seconds is not None]
@@ -459,10 +446,10 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"({len(skipped)} skipped, {len(failed)} failed). "
           f"Figures: python plot_results.py --log_root {shlex.quote(str(log_root))}")
     if args.check:
-        import check_results
-
         print(flush=True)
-        checked = check_results.main([str(log_root)])
+        # Its own process: check_results.py imports this module for the handout's run list.
+        checked = subprocess.run([sys.executable, str(REPO / "check_results.py"),
+                                  str(log_root)]).returncode
         return 1 if failed or checked != 0 else 0
     return 1 if failed else 0
 

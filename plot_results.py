@@ -2,7 +2,7 @@
 
     python plot_results.py                                   # every run under logs/
     python plot_results.py --log_root logs/experiments       # only the runs of experiments.py
-    python plot_results.py --runs logs/bit_flip_6bits_final_seed42 logs/bit_flip_6bits_*_seed7
+    python plot_results.py --runs logs/experiments/bit_flip_6bits_final_seed42
     python plot_results.py --out my_figures --smooth 10
 
 A run folder is one that main.py wrote: ``config.json`` and a TensorBoard event file. For each
@@ -26,19 +26,25 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from experiments import EXPERIMENTS
-from main import HER_TYPES, OneLineErrorParser, integer_at_least
-from main import build_parser as main_parser
-from run_records import choose_runs, find_run_folders, load_scalars
+from command_line import OneLineErrorParser, fail, integer_at_least
+from config import DEFAULTS, HER_TYPES
+from experiments import DEFAULT_LOG_ROOT, EXPERIMENTS, no_such_folder
+from run_metrics import (
+    REWARD_TAG,
+    SUCCESS_TAG,
+    choose_runs,
+    find_run_folders,
+    load_scalars,
+    other_flags,
+)
 
-PANELS = (("eval_metrics/success_rate", "success rate"),
-          ("eval_metrics/total_reward", "total reward"))
+PANELS = ((SUCCESS_TAG, "success rate"), (REWARD_TAG, "total reward"))
 LABELS = {"no_hindsight": "no HER", "final": "HER final", "random": "HER random",
           "future": "HER future"}
 COLORS = {"no_hindsight": "tab:gray", "final": "tab:blue", "random": "tab:orange",
@@ -67,12 +73,7 @@ class Run:
     def curve(self) -> str:
         """The curve the run belongs to: its HER type, and the flags it sets unlike main.py's
         defaults (other than the seed and the folders), e.g. ``final, lr=0.01``."""
-        defaults = vars(main_parser().parse_args([]))
-        ignored = ("env", "num_bits", "num_epochs", "her_type", "random_seed", "run_name",
-                   "log_dir", "device", "log_interval")
-        changed = [f"{key}={value}" for key, value in sorted(self.config.items())
-                   if key in defaults and key not in ignored and defaults[key] != value]
-        return ", ".join([self.her_type, *changed])
+        return ", ".join([self.her_type, *other_flags(self.config)])
 
 
 @dataclass
@@ -164,7 +165,7 @@ def seed_curve(runs: Sequence[Run], tag: str, window: int = 1) -> Curve:
                  len(runs))
 
 
-def optimal_total_reward(num_bits: int, num_episodes: int = 16) -> float:
+def optimal_total_reward(num_bits: int, num_episodes: int = DEFAULTS.num_episodes) -> float:
     """The best total reward a policy can expect over ``num_episodes`` bit-flip episodes.
 
     Start and goal are uniform with goal != start, so the number k of wrong bits is
@@ -177,7 +178,8 @@ def optimal_total_reward(num_bits: int, num_episodes: int = 16) -> float:
     return -num_episodes * (expected_wrong_bits - 1)
 
 
-def failure_total_reward(steps_per_episode: int, num_episodes: int = 16) -> float:
+def failure_total_reward(steps_per_episode: int,
+                         num_episodes: int = DEFAULTS.num_episodes) -> float:
     """The total reward when no episode reaches its goal: -1 at every step of every episode."""
     return -float(num_episodes * steps_per_episode)
 
@@ -186,12 +188,15 @@ def failure_total_reward(steps_per_episode: int, num_episodes: int = 16) -> floa
 # Figures.
 
 def problem_title(key: tuple[str, int | None, int]) -> str:
+    """The figure's title: the setting, and the handout problems it is (if any)."""
     env, num_bits, num_epochs = key
     setting = f"Bit flipping, {num_bits} bits" if env == "bit_flip" else "Sawyer reach"
     problems = [name for name, runs in EXPERIMENTS.items()
                 if {(r.env, r.num_bits, r.num_epochs) for r in runs} == {key}]
-    label = f" (problem{'s' if len(problems) > 1 else ''} {', '.join(problems)})"
-    return f"{setting}, {num_epochs} epochs{label}"
+    if not problems:
+        return f"{setting}, {num_epochs} epochs (no handout problem)"
+    label = f"problem{'s' if len(problems) > 1 else ''} {', '.join(problems)}"
+    return f"{setting}, {num_epochs} epochs ({label})"
 
 
 def file_stem(key: tuple[str, int | None, int]) -> str:
@@ -229,12 +234,11 @@ def plot_problem(key: tuple[str, int | None, int], runs_by_her: dict[str, list[R
         ax.grid(alpha=0.3)
     config = next(iter(runs_by_her.values()))[0].config
     axes[0].set_ylim(-0.03, 1.03)
-    axes[1].set_ylabel(f"total reward of {config.get('num_episodes', 16)} episodes",
-                       fontsize=FONT_SIZE + 1)
+    num_episodes = config.get("num_episodes", DEFAULTS.num_episodes)
+    axes[1].set_ylabel(f"total reward of {num_episodes} episodes", fontsize=FONT_SIZE + 1)
     axes[1].set_xlabel("epoch", fontsize=FONT_SIZE + 1)
 
     if key[0] == "bit_flip":
-        num_episodes = config.get("num_episodes", 16)
         steps = config.get("steps_per_episode", key[1])
         best = optimal_total_reward(key[1], num_episodes)
         worst = failure_total_reward(steps, num_episodes)
@@ -271,11 +275,6 @@ def make_figures(runs: Sequence[Run], out_dir: Path, window: int = 1) -> list[Pa
 # ---------------------------------------------------------------------------------------------
 # The command line.
 
-def fail(message: str) -> NoReturn:
-    print(f"plot_results.py: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
-
-
 def collect_runs(folders: Sequence[str], any_code: bool = False) -> list[Run]:
     """The runs to plot in ``folders``, each a run folder or a folder of them.
 
@@ -288,10 +287,11 @@ def collect_runs(folders: Sequence[str], any_code: bool = False) -> list[Run]:
     for name in folders:
         folder = Path(name)
         if not folder.is_dir():
-            raise PlotError(f"no such folder: {folder}")
+            raise PlotError(no_such_folder(folder))
         paths += [path for path in find_run_folders(folder) if path not in paths]
     if not paths:
-        raise PlotError(f"no run folders (folders with a config.json) in {', '.join(folders)}")
+        raise PlotError(f"no run folders (folders with a config.json) in {', '.join(folders)}; "
+                        f"python experiments.py all writes them into {DEFAULT_LOG_ROOT}/")
     chosen, left_out = choose_runs(paths, any_code=any_code)
     for run in left_out:
         print(f"left out {run.path}: {run.reason}", file=sys.stderr)
@@ -337,7 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs = collect_runs(args.runs or [args.log_root], args.any_code)
         written = make_figures(runs, Path(args.out), args.smooth)
     except PlotError as error:
-        fail(str(error))
+        fail("plot_results.py", str(error))
     for path in written:
         print(path)
     return 0

@@ -1,6 +1,6 @@
 """Write a GIF of a trained Sawyer reach policy acting greedily.
 
-    python record_video.py logs/sawyer_reach_final_seed42
+    python record_video.py logs/experiments/sawyer_reach_final_seed42
     python record_video.py logs/sawyer_reach_final_seed42 --episodes 5 --out reach.gif
 
 Reads ``q_network.pt`` from the run folder that ``main.py`` wrote, plays a few greedy episodes
@@ -11,17 +11,16 @@ native OpenGL elsewhere.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
+from command_line import OneLineErrorParser, fail, integer_at_least
+from experiments import no_such_folder
 
-def fail(message: str) -> None:
-    print(f"record_video.py: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
+PROG = "record_video.py"
 
 
 class FrameRecorder(gym.Wrapper):
@@ -65,27 +64,30 @@ def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description="GIF of a trained Sawyer reach policy.")
+    parser = OneLineErrorParser(prog=PROG, description="GIF of a trained Sawyer reach policy.")
     parser.add_argument("run_dir", type=Path, help="run folder holding q_network.pt")
-    parser.add_argument("--episodes", type=int, default=3, help="greedy episodes to record")
+    parser.add_argument("--episodes", type=integer_at_least(1), default=3,
+                        help="greedy episodes to record")
     parser.add_argument("--seed", type=int, default=0, help="seeds the goals of the episodes")
-    parser.add_argument("--size", type=int, default=320, help="frame width and height, pixels")
+    parser.add_argument("--size", type=integer_at_least(1), default=320,
+                        help="frame width and height, pixels")
     parser.add_argument("--camera", choices=("perspective", "top"), default="perspective")
     parser.add_argument("--out", type=Path, default=None,
                         help="GIF path (default: RUN_DIR/sawyer_reach.gif)")
     args = parser.parse_args()
-    if args.episodes < 1:
-        fail(f"--episodes must be >= 1, got {args.episodes}")
+    if not args.run_dir.is_dir():
+        fail(PROG, no_such_folder(args.run_dir))
 
     from q_network import load_checkpoint
 
     try:
         q_net, checkpoint = load_checkpoint(args.run_dir)
     except ValueError as error:
-        fail(str(error))
+        fail(PROG, str(error))
     flags = checkpoint["flags"]
     if flags.get("env") != "sawyer_reach":
-        fail(f"{args.run_dir} is a {flags.get('env')!r} run; only sawyer_reach can be rendered")
+        fail(PROG, f"{args.run_dir} is a {flags.get('env')!r} run; only sawyer_reach can be "
+                   "rendered")
 
     # sawyer_action_discretize chooses MuJoCo's OpenGL backend, so it is imported before mujoco.
     from sawyer_action_discretize import make_sawyer_reach_discrete  # isort: skip
@@ -97,7 +99,7 @@ def main() -> int:
         env.reset(seed=args.seed)
         env.render()
     except (mujoco.FatalError, RuntimeError) as error:
-        fail(f"cannot render: no OpenGL backend for MuJoCo ({error})")
+        fail(PROG, f"cannot render: no OpenGL backend for MuJoCo ({error})")
 
     frames, successes = record_episodes(env, q_net, args.episodes)
     env.close()

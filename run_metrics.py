@@ -26,13 +26,19 @@ from pathlib import Path
 from typing import Any
 
 from config import DEFAULTS, NOT_CONFIGURATION
-from run_records import code_difference, provenance_of, read_config, student_code_hashes
+from run_records import (
+    SCALAR_TAGS,
+    code_difference,
+    provenance_of,
+    read_config,
+    student_code_hashes,
+)
 
 LAST_EPOCHS = 50  # success and reward are averaged over this many last epochs
 WINDOW = 50  # first_090 is about the running mean over this many epochs
 LEVEL = 0.9
-SUCCESS_TAG = "eval_metrics/success_rate"
-REWARD_TAG = "eval_metrics/total_reward"
+SUCCESS_TAG = SCALAR_TAGS["success_rate"]
+REWARD_TAG = SCALAR_TAGS["total_reward"]
 # The column heading of each metric, in every table that shows it.
 HEADINGS = {
     "success": f"success, mean of last {LAST_EPOCHS} epochs",
@@ -89,6 +95,12 @@ def values_in_epoch_order(scalars: dict[str, tuple[Any, Any]], tag: str) -> list
     """The values of one tag of ``load_scalars``, sorted by epoch."""
     epochs, values = scalars[tag]
     return [float(values[i]) for i in sorted(range(len(epochs)), key=lambda i: epochs[i])]
+
+
+def scalar_series(run_dir: Path) -> dict[str, list[float]]:
+    """``tag -> values`` in epoch order, of every scalar the run logged."""
+    scalars = load_scalars(run_dir)
+    return {tag: values_in_epoch_order(scalars, tag) for tag in scalars}
 
 
 def metrics_of_folder(run_dir: Path) -> RunMetrics:

@@ -8,13 +8,13 @@
 
 Each run is a separate ``main.py`` process, so its wall time and peak memory are its own. For
 each run it prints: wall seconds, mean epoch seconds over the first and the last 20 epochs (the
-epoch time must not grow as the replay buffer fills), peak resident memory, and the success
-rate and total reward averaged over the last 50 epochs. Run it on an otherwise idle machine.
+epoch time must not grow as the replay buffer fills), peak resident memory, and the run's
+``run_metrics.RunMetrics`` (the numbers ``check_results.py`` checks). Run it on an otherwise
+idle machine.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import os
@@ -24,6 +24,17 @@ import tempfile
 import time
 from pathlib import Path
 
+from command_line import OneLineErrorParser
+from config import TrainConfig
+from run_metrics import (
+    HEADINGS,
+    REWARD_TAG,
+    SUCCESS_TAG,
+    first_epoch_running_mean_reaches,
+    run_metrics,
+    scalar_series,
+)
+
 REPO = Path(__file__).resolve().parent.parent
 
 BIT_FLIP_RUNS = [
@@ -32,14 +43,6 @@ BIT_FLIP_RUNS = [
     (25, 1000, "no_hindsight"), (25, 1000, "final"),
 ]
 SAWYER_RUNS = [(1000, "no_hindsight"), (1000, "final")]
-
-
-def read_scalars(run_dir: Path) -> dict[str, list[float]]:
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
-    events.Reload()
-    return {tag: [e.value for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]}
 
 
 def run_main(flags: list[str], log_dir: Path, seed: int) -> dict[str, float]:
@@ -53,41 +56,36 @@ def run_main(flags: list[str], log_dir: Path, seed: int) -> dict[str, float]:
     wall = time.perf_counter() - start
     if status != 0:
         raise RuntimeError(f"{' '.join(command)} failed: {process.stderr.read()}")
-    scalars = read_scalars(log_dir / "run")
+    scalars = scalar_series(log_dir / "run")
     epoch_seconds = scalars["timing/epoch_seconds"]
-    last_success = scalars["eval_metrics/success_rate"][-50:]
-    last_reward = scalars["eval_metrics/total_reward"][-50:]
-    success = scalars["eval_metrics/success_rate"]
+    metrics = run_metrics(scalars[SUCCESS_TAG], scalars[REWARD_TAG])
     return {
         "wall_s": wall,
         "first_epochs_s": sum(epoch_seconds[:20]) / len(epoch_seconds[:20]),
         "last_epochs_s": sum(epoch_seconds[-20:]) / len(epoch_seconds[-20:]),
         # ru_maxrss is in kilobytes on Linux and in bytes on macOS.
         "peak_rss_mb": usage.ru_maxrss / (1024 if sys.platform != "darwin" else 1024**2),
-        "success": sum(last_success) / len(last_success),
-        "total_reward": sum(last_reward) / len(last_reward),
-        "first_epoch_090": next((i for i, s in enumerate(success) if s >= 0.9), -1),
+        "success": metrics.success,
+        "total_reward": metrics.reward,
+        "first_epoch_090": metrics.first_090,
     }
 
 
-def time_to_success(flags: list[str], seed: int, window: int = 50,
-                    threshold: float = 0.9) -> str:
-    """When the success rate, averaged over ``window`` consecutive epochs, first reaches
-    ``threshold``: the epoch and the wall time from the start of ``main.py`` to that epoch."""
+def time_to_success(flags: list[str], seed: int) -> str:
+    """When the run's 50-epoch mean success rate first reaches 0.9 (``RunMetrics.first_090``):
+    the epoch and the wall time from the start of ``main.py`` to the end of that epoch."""
     with tempfile.TemporaryDirectory() as log_dir:
         result = run_main(flags, Path(log_dir), seed)
-        scalars = read_scalars(Path(log_dir) / "run")
-    success = scalars["eval_metrics/success_rate"]
+        scalars = scalar_series(Path(log_dir) / "run")
     epoch_seconds = scalars["timing/epoch_seconds"]
     startup = result["wall_s"] - sum(epoch_seconds)  # imports, set-up and the final save
-    for end in range(window, len(success) + 1):
-        if sum(success[end - window:end]) / window >= threshold:
-            reached = startup + sum(epoch_seconds[:end])
-            return (f"mean success over epochs {end - window}-{end - 1} reached {threshold}: "
-                    f"{reached:.1f} s after start (whole run {result['wall_s']:.1f} s, "
-                    f"peak RSS {result['peak_rss_mb']:.0f} MB)")
-    return (f"never reached {threshold} over {window} epochs (last {window}: "
-            f"{result['success']:.3f}; run {result['wall_s']:.1f} s)")
+    first = first_epoch_running_mean_reaches(scalars[SUCCESS_TAG])
+    if first is None:
+        return (f"{HEADINGS['first_090']}: never ({HEADINGS['success']}: "
+                f"{result['success']:.3f}; run {result['wall_s']:.1f} s)")
+    reached = startup + sum(epoch_seconds[:first + 1])
+    return (f"{HEADINGS['first_090']}: {first}, {reached:.1f} s after start (whole run "
+            f"{result['wall_s']:.1f} s, peak RSS {result['peak_rss_mb']:.0f} MB)")
 
 
 def large_suite(seed: int) -> None:
@@ -97,8 +95,8 @@ def large_suite(seed: int) -> None:
 
 
 def print_header() -> None:
-    print("| run | wall s | epoch s (first 20 / last 20) | peak RSS MB | success (last 50) "
-          "| total reward (last 50) | first epoch with success >= 0.9 |")
+    print(f"| run | wall s | epoch s (first 20 / last 20) | peak RSS MB | {HEADINGS['success']} "
+          f"| {HEADINGS['reward']} | {HEADINGS['first_090']} |")
     print("|---|---|---|---|---|---|---|")
 
 
@@ -107,7 +105,7 @@ def print_row(name: str, result: dict[str, float]) -> None:
     print(f"| {name} | {result['wall_s']:.1f} | {result['first_epochs_s'] * 1000:.1f} ms / "
           f"{result['last_epochs_s'] * 1000:.1f} ms | {result['peak_rss_mb']:.0f} | "
           f"{result['success']:.3f} | {result['total_reward']:.1f} | "
-          f"{first if first >= 0 else 'never'} |", flush=True)
+          f"{'never' if first is None else first} |", flush=True)
 
 
 def bit_flip_suite(seed: int) -> None:
@@ -121,7 +119,7 @@ def bit_flip_suite(seed: int) -> None:
 
 
 def sawyer_suite(seed: int) -> None:
-    from sawyer_action_discretize import measure_steps_per_second
+    from research.sawyer_speed import measure_steps_per_second
 
     rate = measure_steps_per_second(num_steps=20_000, seed=seed)
     print(f"Sawyer reach (discrete wrapper), random actions: {rate:,.0f} env steps/s\n")
@@ -179,19 +177,23 @@ def profile_training(env, steps_per_episode: int, num_epochs: int, seed: int,
         def sample(self, batch_size: int):
             return stopwatch.wrap("sampling", super().sample)(batch_size)
 
+    def build_timed_q_network(kind: str, state_dim: int, num_actions: int,
+                              hidden_dim: int) -> QNetwork:
+        return TimedQNetwork(2 * state_dim, num_actions, hidden_dim)  # the "mlp" kind
+
     env.step = stopwatch.wrap("env step", env.step)
     originals = {name: getattr(trainer, name) for name in
-                 ("QNetwork", "ReplayBuffer", "run_episode", "update_replay_buffer",
+                 ("build_q_network", "ReplayBuffer", "run_episode", "update_replay_buffer",
                   "optimize_q_network")}
-    trainer.QNetwork, trainer.ReplayBuffer = TimedQNetwork, TimedReplayBuffer
+    trainer.build_q_network, trainer.ReplayBuffer = build_timed_q_network, TimedReplayBuffer
     trainer.run_episode = stopwatch.wrap("run_episode", originals["run_episode"])
     trainer.update_replay_buffer = stopwatch.wrap("relabel + buffer writes",
                                                   originals["update_replay_buffer"])
     trainer.optimize_q_network = stopwatch.wrap("optimize", originals["optimize_q_network"])
     try:
         with tempfile.TemporaryDirectory() as run_dir, contextlib.redirect_stdout(io.StringIO()):
-            result = trainer.train(env, run_dir, num_epochs=num_epochs, her_type="future",
-                                   steps_per_episode=steps_per_episode, seed=seed,
+            config = TrainConfig(num_epochs=num_epochs, her_type="future", random_seed=seed)
+            result = trainer.train(env, run_dir, config, steps_per_episode=steps_per_episode,
                                    buffer_dtype=buffer_dtype, progress=False)
         # The epochs' own time: leaves out the set-up before the first epoch.
         total = sum(stats.seconds for stats in result.history)
@@ -238,7 +240,8 @@ def profile_suite(seed: int, num_epochs: int = 200) -> None:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineErrorParser(prog="python -m research.benchmark",
+                                description=__doc__.splitlines()[0])
     parser.add_argument("--suite", choices=("bit_flip", "sawyer", "profile", "large", "all"),
                         default="bit_flip")
     parser.add_argument("--seed", type=int, default=42)

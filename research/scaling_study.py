@@ -26,17 +26,16 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from command_line import OneLineErrorParser, integer_at_least
 from experiments import (
     FIRST_SEED,
     Runner,
     RunResult,
     RunSpec,
-    last_epochs,
     main_command,
     plan_runs,
     summary_table,
 )
-from main import OneLineErrorParser, integer_at_least
 from plot_results import COLORS, FONT_SIZE, LABELS
 
 DEFAULT_BITS = (5, 10, 15, 20, 25, 30, 40, 50)
@@ -57,10 +56,9 @@ def final_success(results: Sequence[RunResult]) -> dict[str, dict[int, list[floa
     """``{her_type: {num_bits: [success over the last 50 epochs, one per seed]}}``."""
     table: dict[str, dict[int, list[float]]] = {}
     for result in results:
-        stats = last_epochs(result.history)
-        if stats is not None:
+        if result.metrics is not None:
             runs = table.setdefault(result.run.her_type, {})
-            runs.setdefault(result.run.num_bits, []).append(stats["success"])
+            runs.setdefault(result.run.num_bits, []).append(result.metrics.success)
     return table
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from main import OneLineErrorParser, integer_at_least
+from command_line import OneLineErrorParser, integer_at_least
 
 
 @dataclass
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from bit_flip_env import BitFlipEnv
-    from q_network import load_checkpoint, runs_at_any_num_bits
+    from research.q_networks import load_checkpoint, runs_at_any_num_bits
 
     try:
         q_net, checkpoint = load_checkpoint(args.run_dir)

@@ -9,7 +9,7 @@ from torch.utils.tensorboard import SummaryWriter
 import check_results
 import experiments
 import run_records
-from check_results import run_metrics
+from run_metrics import REWARD_TAG, SUCCESS_TAG
 
 EPOCHS = 120  # the test's "handout" runs are short; their bands are made up below
 SEED = 42
@@ -60,8 +60,8 @@ def write_run(root, her_type, success, reward, *, env="bit_flip", seed=SEED, fla
     (run_dir / "config.json").write_text(json.dumps(config))
     writer = SummaryWriter(log_dir=str(run_dir))
     for epoch in range(EPOCHS):
-        writer.add_scalar(check_results.SUCCESS, success[epoch], epoch)
-        writer.add_scalar(check_results.REWARD, reward[epoch], epoch)
+        writer.add_scalar(SUCCESS_TAG, success[epoch], epoch)
+        writer.add_scalar(REWARD_TAG, reward[epoch], epoch)
     writer.close()
     return run_dir
 
@@ -80,17 +80,6 @@ def run_check(capsys, bands_path, *folders):
     return code, capsys.readouterr().out
 
 
-def test_first_epoch_is_the_end_of_the_first_50_epoch_window_averaging_0_9():
-    assert run_metrics(constant(1.0), constant(-1.0))["first_090"] == 49
-    assert run_metrics(learns_at(40), constant(-1.0))["first_090"] == 84  # 45 of 50 at 1.0
-    assert run_metrics(constant(0.89), constant(-1.0))["first_090"] is None
-
-
-def test_success_and_reward_average_the_last_50_epochs():
-    values = run_metrics([0.0] * 70 + [0.5] * 50, [-9.0] * 70 + [-3.0] * 50)
-    assert (values["success"], values["reward"]) == (0.5, -3.0)
-
-
 def test_run_inside_its_bands_passes(tmp_path, bands_file, capsys):
     write_run(tmp_path, "final", constant(1.0), constant(-104.0))
     code, out = run_check(capsys, bands_file(), tmp_path)
@@ -107,7 +96,7 @@ def test_her_run_that_never_succeeds_is_flagged_with_the_relabeling_hint(tmp_pat
     assert code == 1
     assert "OUT OF BAND 15 bits, final, seed 42" in out
     assert "0.000 is 0.950 below the band" in out
-    assert "update_replay_buffer's 'final' branch: that its relabeled copies are added" in out
+    assert "update_replay_buffer's 'final' branch: whether its relabeled copies are added" in out
 
 
 def test_low_success_with_an_in_band_reward_points_at_how_succeeded_is_set(tmp_path, bands_file,
@@ -140,7 +129,7 @@ def test_her_no_better_than_no_her_breaks_the_15_bit_order(tmp_path, bands_file,
     assert code == 1
     assert "4 of 4 handout runs within their bands" in out
     assert "ORDER 15 bits, seed 42: future is no better than no HER" in out
-    assert "'future' branch: that its relabeled copies are added" in out
+    assert "'future' branch: whether its relabeled copies are added" in out
 
 
 def test_her_types_far_apart_break_the_15_bit_order(tmp_path, bands_file, capsys):
@@ -171,6 +160,35 @@ def test_run_with_other_flags_than_the_handout_is_not_checked(tmp_path, bands_fi
     code, out = run_check(capsys, bands_file(), tmp_path)
     assert code == 0, out
     assert "1 runs with other flags than the handout's have no band" in out
+
+
+def test_run_whose_band_is_marked_not_checked_shows_its_numbers_and_the_reason(
+        tmp_path, bands_file, capsys):
+    bands = copy.deepcopy(BANDS)
+    bands["runs"][4]["not_checked"] = "correct seeds range from 0.5 to 1.0"  # Sawyer, final
+    write_run(tmp_path, "final", constant(1.0), constant(-104.0))
+    write_run(tmp_path, "final", constant(0.0), constant(-50.0), env="sawyer_reach")
+    code, out = run_check(capsys, bands_file(bands), tmp_path)
+    assert code == 0, out  # the Sawyer run is out of its band, but that band is not checked
+    assert "| Sawyer reach, final | 42 | 0.000 | never | -50.0 | not checked |" in out
+    assert "not checked, Sawyer reach, final: correct seeds range from 0.5 to 1.0" in out
+    assert out.rstrip().endswith("1 of 1 handout runs within their bands: PASS")
+
+
+def test_missing_folder_names_the_folder_experiments_writes_into(tmp_path, bands_file,
+                                                                  monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / experiments.DEFAULT_LOG_ROOT / "bit_flip_15bits_final_seed42").mkdir(parents=True)
+    with pytest.raises(SystemExit):
+        check_results.main(["logs/bit_flip_15bits_final_seed42", "--bands", bands_file()])
+    assert ("did you mean logs/experiments/bit_flip_15bits_final_seed42?"
+            in capsys.readouterr().err)
+
+
+def test_no_handout_run_found_says_where_experiments_writes_them(tmp_path, bands_file, capsys):
+    with pytest.raises(SystemExit):
+        check_results.main([str(tmp_path), "--bands", bands_file()])
+    assert f"which writes them into {experiments.DEFAULT_LOG_ROOT}/" in capsys.readouterr().err
 
 
 def test_handout_run_without_a_band_yet_is_named_so_not_as_a_run_with_other_flags(

@@ -1,47 +1,30 @@
 """``experiments.py``: the handout's commands, resuming, failures, bad input and the summary."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
+from torch.utils.tensorboard import SummaryWriter
 
+import config
 import experiments
 import run_records
 from experiments import RunResult, RunSpec
+from run_metrics import REWARD_TAG, SUCCESS_TAG, run_metrics
 from tests.repo_copy import TINY_EXPERIMENTS, append_to, copy_repo, run_python
+
+slow = pytest.mark.slow  # trains or runs main.py: more than a few seconds
 
 REPO = Path(__file__).resolve().parent.parent
 
-# The handout's commands of each problem, with the folder each run writes.
-HANDOUT = {
-    "1": [("--env bit_flip --num_bits 6 --num_epochs 250 --her_type no_hindsight",
-           "bit_flip_6bits_no_hindsight_seed42")],
-    "3a": [("--env bit_flip --num_bits 6 --num_epochs 250 --her_type no_hindsight",
-            "bit_flip_6bits_no_hindsight_seed42"),
-           ("--env bit_flip --num_bits 6 --num_epochs 250 --her_type final",
-            "bit_flip_6bits_final_seed42")],
-    "3b": [("--env bit_flip --num_bits 15 --num_epochs 500 --her_type no_hindsight",
-            "bit_flip_15bits_no_hindsight_seed42"),
-           ("--env bit_flip --num_bits 15 --num_epochs 500 --her_type final",
-            "bit_flip_15bits_final_seed42")],
-    "3c": [("--env bit_flip --num_bits 25 --num_epochs 1000 --her_type no_hindsight",
-            "bit_flip_25bits_no_hindsight_seed42"),
-           ("--env bit_flip --num_bits 25 --num_epochs 1000 --her_type final",
-            "bit_flip_25bits_final_seed42")],
-    "3d": [("--env bit_flip --num_bits 15 --num_epochs 500 --her_type no_hindsight",
-            "bit_flip_15bits_no_hindsight_seed42"),
-           ("--env bit_flip --num_bits 15 --num_epochs 500 --her_type final",
-            "bit_flip_15bits_final_seed42"),
-           ("--env bit_flip --num_bits 15 --num_epochs 500 --her_type random",
-            "bit_flip_15bits_random_seed42"),
-           ("--env bit_flip --num_bits 15 --num_epochs 500 --her_type future",
-            "bit_flip_15bits_future_seed42")],
-    "4": [("--env sawyer_reach --num_epochs 1000 --her_type no_hindsight",
-           "sawyer_reach_no_hindsight_seed42"),
-          ("--env sawyer_reach --num_epochs 1000 --her_type final",
-           "sawyer_reach_final_seed42")],
-}
+
+
+def handout_command(run, log_root="logs/experiments"):
+    """The main.py command of ``run``: its flags, then its seed, log root and folder name."""
+    return command_line(" ".join(run.flags()), run.name, run.seed, log_root)
+
 
 TINY = RunSpec("bit_flip", 3, 2, "final")  # a main.py run of about two seconds
 
@@ -70,7 +53,8 @@ def tiny_problem(monkeypatch):
 
 
 def finished_run(log_root, run, epochs_completed=None, success=1.0, status=None, **provenance):
-    """A run folder as main.py leaves it, written by hand: config.json and q_network.pt.
+    """A run folder as main.py leaves it, written by hand: config.json, the scalars and
+    q_network.pt.
 
     Made with the current student code unless ``provenance`` says otherwise.
     """
@@ -88,30 +72,43 @@ def finished_run(log_root, run, epochs_completed=None, success=1.0, status=None,
                for e in range(epochs_completed)]
     torch.save({"q_network": {}, "flags": flags, "epochs_completed": epochs_completed,
                 "history": history}, run_dir / "q_network.pt")
+    writer = SummaryWriter(log_dir=str(run_dir))
+    for stats in history:
+        writer.add_scalar(SUCCESS_TAG, stats["success_rate"], stats["epoch"])
+        writer.add_scalar(REWARD_TAG, stats["total_reward"], stats["epoch"])
+    writer.close()
     return run_dir
 
 
-@pytest.mark.parametrize("name", list(HANDOUT))
-def test_dry_run_prints_the_handout_commands(capsys, in_repo, name):
-    assert dry_run(capsys, name) == [command_line(*run) for run in HANDOUT[name]]
+@pytest.mark.parametrize("name", list(experiments.EXPERIMENTS))
+def test_dry_run_prints_the_main_py_command_of_each_run_of_the_problem(capsys, in_repo, name):
+    lines = dry_run(capsys, name)
+    runs = experiments.EXPERIMENTS[name]
+    assert lines == [handout_command(run) for run in runs]
+    for line, run in zip(lines, runs, strict=True):
+        settings = config.parse_config(line.split()[2:])  # what main.py makes of the command
+        num_bits = settings.num_bits if settings.env == "bit_flip" else None
+        assert (settings.env, num_bits, settings.num_epochs, settings.her_type) == (
+            run.env, run.num_bits, run.num_epochs, run.her_type)
+        assert settings.run_name == replace(settings, run_name=None).run_name_or_default()
 
 
 def test_all_lists_every_distinct_handout_run_once(capsys, in_repo):
     expected = []
-    for name in ("1", "3a", "3b", "3c", "3d", "4"):
-        expected += [command_line(*run) for run in HANDOUT[name]
-                     if command_line(*run) not in expected]
-    assert len(expected) == 10
+    for runs in experiments.EXPERIMENTS.values():
+        expected += [handout_command(run) for run in runs if handout_command(run) not in expected]
     assert dry_run(capsys, "all") == expected
-    shared_once = [command_line(*run) for run in HANDOUT["3d"]]
+    assert len(expected) < sum(len(runs) for runs in experiments.EXPERIMENTS.values())
+    shared_once = [handout_command(run) for run in experiments.EXPERIMENTS["3d"]]
     assert dry_run(capsys, "3b", "3d") == shared_once
 
 
 def test_seeds_add_consecutive_seeds_from_42(capsys, in_repo):
-    flags, _ = HANDOUT["1"][0]
+    (first,) = experiments.EXPERIMENTS["1"]
     assert dry_run(capsys, "1", "--seeds", "3", "--log_root", "out") == [
-        command_line(flags, f"bit_flip_6bits_no_hindsight_seed{seed}", seed, "out")
-        for seed in (42, 43, 44)]
+        handout_command(replace(first, seed=seed), "out") for seed in (42, 43, 44)]
+    assert [replace(first, seed=seed).name for seed in (42, 43, 44)] == [
+        f"bit_flip_6bits_no_hindsight_seed{seed}" for seed in (42, 43, 44)]
 
 
 @pytest.mark.parametrize(
@@ -136,6 +133,7 @@ def test_finished_run_is_skipped(tmp_path, tiny_problem, monkeypatch, capsys):
     assert sorted(path.name for path in tmp_path.iterdir()) == [run_dir.name]
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 @pytest.mark.parametrize("leftover", ["interrupted", "killed"])
 def test_unfinished_run_folder_is_removed_and_rerun(tmp_path, tiny_problem, leftover):
@@ -154,6 +152,7 @@ def test_unfinished_run_folder_is_removed_and_rerun(tmp_path, tiny_problem, left
     assert experiments.run_state(TINY, tmp_path) == ("done", "")
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_failing_run_is_reported_and_the_others_still_run(tmp_path, tiny_problem, capsys):
     broken = RunSpec("bit_flip", 3, 2, "last")  # main.py rejects --her_type last
@@ -176,18 +175,34 @@ def test_folder_holding_a_finished_run_with_other_flags_is_kept(tmp_path, tiny_p
 
 def test_summary_gives_mean_and_std_over_seeds_of_the_last_50_epochs():
     def result(seed, success, wall):
-        history = [{"epoch": e, "success_rate": 0.0, "total_reward": -96.0} for e in range(10)]
-        history += [{"epoch": e, "success_rate": success, "total_reward": -40.0 * success}
-                    for e in range(10, 60)]
+        metrics = run_metrics([0.0] * 10 + [success] * 50, [-96.0] * 10 + [-40.0 * success] * 50)
         return RunResult(RunSpec("bit_flip", 6, 250, "final", seed), "done", wall,
-                         history=history)
+                         metrics=metrics)
 
     table = experiments.summary_table([result(43, 0.5, 30.0), result(42, 1.0, 10.0)])
     row = table.splitlines()[2]
+    # Seed 42's 50-epoch mean first reaches 0.9 at epoch 54, as check_results.py counts it.
     assert row == ("| bit_flip 6 bits, 250 epochs, final | 3a | 2 | 0.750 ± 0.250 "
-                   "| -30.0 ± 10.0 | 10, never | 20 ± 10 |")
+                   "| -30.0 ± 10.0 | 54, never | 20 ± 10 |")
 
 
+def test_summary_headings_name_the_definitions_of_its_numbers():
+    heading = experiments.summary_table([]).splitlines()[0]
+    assert "success, mean of last 50 epochs" in heading
+    assert "first epoch whose 50-epoch mean success ≥ 0.9" in heading
+
+
+def test_summary_of_a_finished_run_reads_its_logged_scalars(tmp_path, tiny_problem,
+                                                             monkeypatch, capsys):
+    tiny_problem(TINY)
+    finished_run(tmp_path, TINY, success=0.5)
+    monkeypatch.setattr(experiments.subprocess, "Popen", None)  # starting a process would fail
+    assert experiments.main(["1", "--log_root", str(tmp_path)]) == 0
+    assert "| bit_flip 3 bits, 2 epochs, final | 1 | 1 | 0.500 | -5.0 | never |" in (
+        capsys.readouterr().out)
+
+
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 @pytest.mark.parametrize(
     ("provenance", "why"),
@@ -209,6 +224,7 @@ def test_stale_or_crashed_run_is_rerun_with_one_line_saying_why(tmp_path, tiny_p
     assert experiments.run_state(TINY, tmp_path) == ("done", "")
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_force_reruns_a_run_that_is_done(tmp_path, tiny_problem, capsys):
     tiny_problem(TINY)
@@ -237,17 +253,14 @@ HER_TYPES_OF_STATUS = ("no_hindsight", "final", "random", "future")
 
 
 def test_check_runs_the_self_check_on_the_log_root_and_fails_with_it(tmp_path, tiny_problem,
-                                                                      monkeypatch):
-    import check_results
-
-    tiny_problem(TINY)
+                                                                      capfd):
+    tiny_problem(TINY)  # not a handout run: the self-check finds nothing to check
     finished_run(tmp_path, TINY)
-    calls = []
-    monkeypatch.setattr(check_results, "main", lambda argv: calls.append(argv) or 1)
     assert experiments.main(["1", "--log_root", str(tmp_path), "--check"]) == 1
-    assert calls == [[str(tmp_path)]]
+    assert f"check_results.py: error: no handout run found in {tmp_path}" in capfd.readouterr().err
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_run_is_rerun_after_a_student_file_changes_but_not_after_a_comment(tmp_path):
     repo = copy_repo(tmp_path / "repo")
@@ -281,6 +294,7 @@ def run_episode(env, q_net, steps_per_episode):
 """
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_fixing_a_bug_and_rerunning_needs_no_deleting_by_hand(tmp_path):
     repo = copy_repo(tmp_path / "repo")

@@ -245,3 +245,24 @@ def test_without_arguments_finds_the_runs_of_main_and_of_experiments(tmp_path, m
     runs = group_runs(collect_runs(["logs"]))[("bit_flip", 4, 5)]
     assert list(runs) == ["no_hindsight", "final"]
     assert (tmp_path / "report" / "bit_flip_4bits_5epochs.pdf").is_file()
+
+
+def test_figure_of_a_setting_outside_the_handout_says_so_in_its_title(runs_root):
+    problems = group_runs(collect_runs([str(runs_root)]))
+    figure, _ = plot_problem(("bit_flip", 4, 5), problems[("bit_flip", 4, 5)])
+    assert figure.get_suptitle().splitlines()[0] == (
+        "Bit flipping, 4 bits, 5 epochs (no handout problem)")
+
+
+def test_figure_of_a_handout_setting_names_its_problems():
+    assert plot_results.problem_title(("bit_flip", 6, 250)) == (
+        "Bit flipping, 6 bits, 250 epochs (problems 1, 3a)")
+
+
+def test_missing_run_folder_points_at_the_one_experiments_wrote(tmp_path, monkeypatch, capsys):
+    write_run(tmp_path / "logs" / "experiments", "bit_flip_4bits_final_seed42")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit):
+        plot_results.main(["--runs", "logs/bit_flip_4bits_final_seed42"])
+    assert ("did you mean logs/experiments/bit_flip_4bits_final_seed42?"
+            in capsys.readouterr().err)

@@ -9,6 +9,8 @@ import pytest
 
 pytest.importorskip("mujoco", reason="MuJoCo is needed for the Sawyer environment")
 
+slow = pytest.mark.slow  # trains or runs main.py: more than a few seconds
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -33,6 +35,7 @@ def sawyer_run(tmp_path_factory):
     return log_dir / "sawyer_reach_final_seed42"
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_writes_a_gif_of_greedy_episodes(sawyer_run, tmp_path):
     if not can_render():
@@ -59,6 +62,7 @@ def test_folder_without_a_model_exits_2_with_one_line(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1 and "q_network.pt" in result.stderr
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_bit_flip_run_is_refused_with_one_line(tmp_path):
     trained = run("main.py", "--num_bits", "3", "--num_epochs", "1", "--log_dir", str(tmp_path))

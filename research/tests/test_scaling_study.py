@@ -4,11 +4,11 @@ import numpy as np
 
 from experiments import RunResult, RunSpec
 from research import scaling_study
+from run_metrics import run_metrics
 
 
-def history(success_rates):
-    return [{"epoch": i, "success_rate": s, "total_reward": -1.0}
-            for i, s in enumerate(success_rates)]
+def metrics(success_rates):
+    return run_metrics(success_rates, [-1.0] * len(success_rates))
 
 
 def test_dry_run_lists_every_bit_count_and_her_type(capsys):
@@ -28,9 +28,9 @@ def test_epochs_grow_with_the_number_of_bits_from_250():
 def test_final_success_averages_the_last_50_epochs_per_seed():
     results = [
         RunResult(RunSpec("bit_flip", 10, 300, "final", 42), "done", 1.0,
-                  history=history([0.0] * 100 + [1.0] * 50)),
+                  metrics=metrics([0.0] * 100 + [1.0] * 50)),
         RunResult(RunSpec("bit_flip", 10, 300, "final", 43), "done", 1.0,
-                  history=history([0.5] * 150)),
+                  metrics=metrics([0.5] * 150)),
     ]
     assert scaling_study.final_success(results) == {"final": {10: [1.0, 0.5]}}
 

@@ -11,6 +11,8 @@ from torch import nn
 from bit_flip_env import BitFlipEnv
 from research.success_by_distance import default_distances, greedy_episodes_at_distance
 
+pytestmark = pytest.mark.slow  # trains networks: seconds each
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -95,10 +97,10 @@ def bit_flip_run(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("logs")
     result = subprocess.run(
         [sys.executable, "main.py", "--num_bits", "6", "--num_epochs", "2", "--her_type",
-         "future", "--log_dir", str(log_dir)],
+         "future", "--log_dir", str(log_dir), "--run_name", "run"],
         cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    return log_dir / "bit_flip_6bits_future_seed42"
+    return log_dir / "run"
 
 
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
@@ -146,10 +148,11 @@ def bitwise_run(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("logs")
     result = subprocess.run(
         [sys.executable, "main.py", "--num_bits", "6", "--num_epochs", "2", "--her_type",
-         "future", "--q_network", "bitwise", "--hidden_dim", "8", "--log_dir", str(log_dir)],
+         "future", "--q_network", "bitwise", "--hidden_dim", "8", "--log_dir", str(log_dir),
+         "--run_name", "run"],
         cwd=REPO, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    return log_dir / "bit_flip_6bits_future_seed42"
+    return log_dir / "run"
 
 
 @pytest.mark.student_code
