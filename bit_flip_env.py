@@ -64,8 +64,9 @@ class BitFlipEnv(gym.Env):
         Args:
             seed: reseeds the environment's random generator, as in every gymnasium env.
             options: ``{"goal_distance": k}`` draws the goal as the start with exactly ``k``
-                bits flipped, ``1 <= k <= num_bits``, chosen uniformly; used to measure how far
-                a policy reaches (``success_by_distance.py``). Training never passes it.
+                bits flipped, ``1 <= k <= num_bits``, chosen uniformly: episodes whose goal is
+                exactly ``k`` bits away, to measure how far from its start a trained policy
+                reaches its goal. Training never passes it.
 
         Returns:
             ``(observation, info)``: the observation dict described in the module docstring and

@@ -1,23 +1,27 @@
-"""The goal-conditioned Q-networks: one output per discrete action.
+"""The goal-conditioned Q-networks: one Q-value per discrete action for a state and a goal.
 
-``QNetwork`` is the assignment's network, one hidden ReLU layer on ``concat(state, goal)``.
-``MLPQNetwork`` is the same idea with more layers or the goal-relative input, and
-``BitwiseQNetwork`` is a bit-flip network that scores every bit with one small network shared by
-all bits. ``train(q_network=...)`` and ``main.py --q_network`` pick one by name from
-``Q_NETWORKS``.
+Read from top to bottom:
+
+1. ``QNetwork``, the assignment's network: one hidden ReLU layer on ``concat(state, goal)``.
+2. ``copy_to_target``, DQN's hard target update.
+3. The networks of HOMEWORK's optional 100-bit question: ``MLPQNetwork`` (more layers, or the
+   goal-relative input) and ``BitwiseQNetwork`` (one small network shared by all bits).
+4. ``Q_NETWORKS`` and ``build_q_network``: the names ``main.py --q_network`` offers.
+5. ``load_checkpoint``: the trained network of a run folder.
+
+Every network takes a float32 batch of ``concat(state, goal)`` rows and returns a float32
+batch of Q-values, one column per action.
 """
 
 from __future__ import annotations
 
 import pickle
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import nn
-
-SUMMARIES = ("none", "fraction", "count", "pooled")
 
 
 class QNetwork(nn.Module):
@@ -27,6 +31,8 @@ class QNetwork(nn.Module):
     call                        input shape (float32)  output shape (float32)
     ==========================  =====================  ========================
     ``q_net(state_and_goal)``   ``(B, input_dim)``     ``(B, num_actions)``
+    ``q_net.hidden(...)``       ``(B, input_dim)``     ``(B, hidden_dim)``
+    ``q_net.output(...)``       ``(B, hidden_dim)``    ``(B, num_actions)``
     ==========================  =====================  ========================
 
     For goal-conditioned RL the input is ``concat(state, goal)``, so ``input_dim`` is twice the
@@ -42,6 +48,11 @@ class QNetwork(nn.Module):
         return self.output(torch.relu(self.hidden(state_and_goal)))
 
 
+def copy_to_target(q_net: nn.Module, target_net: nn.Module) -> None:
+    """Hard target update: overwrite every weight of ``target_net`` with those of ``q_net``."""
+    target_net.load_state_dict(q_net.state_dict())
+
+
 class MLPQNetwork(nn.Module):
     """``num_layers`` hidden ReLU layers of ``hidden_dim`` units on ``concat(state, goal)``, or on
     ``concat(state, goal, goal - state)`` with ``goal_relative=True``.
@@ -53,9 +64,10 @@ class MLPQNetwork(nn.Module):
     first hidden layer          ``(B, 2 or 3 * n)``     ``(B, hidden_dim)``
     each further hidden layer   ``(B, hidden_dim)``     ``(B, hidden_dim)``
     ==========================  ======================  ========================
-    """
 
-    any_num_bits = False  # its first and last layers are sized for one state size
+    Its first and last layers are sized for one ``state_dim``, so it runs at that number of
+    bits only.
+    """
 
     def __init__(self, state_dim: int, num_actions: int, hidden_dim: int = 256,
                  num_layers: int = 3, goal_relative: bool = False) -> None:
@@ -91,13 +103,11 @@ class BitwiseQNetwork(nn.Module):
     """A bit-flip Q-network that is equivariant to permutations of the bits: the Q-value of
     flipping bit i is one small network, shared by all bits, applied to bit i's own features.
 
-    Bit i's features are ``(state_i, goal_i)`` (as ±1 with ``centred=True``, and with
-    ``goal_i - state_i`` appended with ``goal_relative=True``), followed by a summary of all
-    bits, the same for every bit of a row:
+    Bit i's features are ``(state_i, goal_i)`` (as ±1 with ``centred=True``), followed by a
+    ``summary`` of the whole row, the same for every bit of it:
 
     - ``"none"``: no summary, so each bit sees only itself;
     - ``"fraction"``: the fraction of bits where state and goal differ (in [0, 1] at any n);
-    - ``"count"``: the number of bits where they differ (grows with n);
     - ``"pooled"``: the mean over the bits of a learned ``pool_dim``-vector embedding of each
       bit's own features (a Deep Sets summary: the network chooses what to count).
 
@@ -105,58 +115,75 @@ class BitwiseQNetwork(nn.Module):
     call                        input shape (float32)   output shape (float32)
     ==========================  ======================  ==========================
     ``q_net(state_and_goal)``   ``(B, 2 * n)``          ``(B, n)``, one per bit
-    summary of a row            ``(B, 2 * n)``          ``(B, S)``
+    ``q_net.summarise(...)``    three ``(B, n)``        ``(B, S)``
     shared hidden layer         ``(B, 4, F + S)``       ``(B, 4, hidden_dim)``
     shared output               ``(B, 4, hidden_dim)``  ``(B, 4)``
     ==========================  ======================  ==========================
 
-    F is 2 or 3 bit features, S the summary's size (0, 1, 1 or ``pool_dim``). The inputs must
-    be bits, 0.0 or 1.0. A bit then has one of four (state_i, goal_i) pairs, so the shared
-    network runs once per pair and row (the ``4`` above) and each bit takes its pair's value:
-    the same Q-values as running it on every bit, at a cost that does not grow with n. No weight
-    depends on n, so a network trained at one number of bits runs at any other.
+    F is the number of features of one bit (2), S the summary's size (0, 1 or ``pool_dim``).
+    The inputs must be bits, 0.0 or 1.0. A bit then has one of four (state_i, goal_i) pairs, so
+    the shared network runs once per pair and row (the ``4`` above) and each bit takes its
+    pair's value: the same Q-values as running it on every bit, at a cost that does not grow
+    with n. No weight depends on n, so a network trained at one number of bits runs at any
+    other.
     """
 
-    any_num_bits = True
+    summaries: tuple[str, ...] = ("none", "fraction", "pooled")
 
     def __init__(self, hidden_dim: int = 64, summary: str = "fraction", centred: bool = False,
-                 goal_relative: bool = False, pool_dim: int = 16) -> None:
+                 pool_dim: int = 16) -> None:
         super().__init__()
-        if summary not in SUMMARIES:
-            raise ValueError(f"summary must be one of {', '.join(SUMMARIES)}, got {summary!r}")
+        if summary not in self.summaries:
+            raise ValueError(f"summary must be one of {', '.join(self.summaries)}, "
+                             f"got {summary!r}")
         self.config = {"hidden_dim": hidden_dim, "summary": summary, "centred": centred,
-                       "goal_relative": goal_relative, "pool_dim": pool_dim}
-        # The four possible bits, numbered 2 * state_i + goal_i, and their features.
+                       "pool_dim": pool_dim}
+        # The four (state_i, goal_i) a bit can have, numbered 2 * state_i + goal_i, and the
+        # (4, F) features of each, computed once.
         pairs = torch.tensor([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]])
-        features = 2.0 * pairs - 1.0 if centred else pairs
-        if goal_relative:
-            features = torch.cat([features, features[:, 1:] - features[:, :1]], dim=1)
-        self.register_buffer("pair_features", features, persistent=False)
-        summary_size = {"none": 0, "fraction": 1, "count": 1, "pooled": pool_dim}[summary]
+        self.register_buffer("pair_features", self.bit_features(pairs), persistent=False)
+        num_features = self.pair_features.shape[1]
         if summary == "pooled":
-            self.embed = nn.Linear(features.shape[1], pool_dim)
-        self.hidden = nn.Linear(features.shape[1] + summary_size, hidden_dim)
+            self.embed = nn.Linear(num_features, pool_dim)
+        # "none" adds nothing, "pooled" a pool_dim-vector, any other summary one number.
+        summary_size = {"none": 0, "pooled": pool_dim}.get(summary, 1)
+        self.hidden = nn.Linear(num_features + summary_size, hidden_dim)
         self.output = nn.Linear(hidden_dim, 1)
+
+    def bit_features(self, pairs: torch.Tensor) -> torch.Tensor:
+        """What the shared network sees of one bit: ``(4, 2)`` float32 ``(state_i, goal_i)``
+        pairs -> ``(4, F)`` float32 features, the bits themselves or, centred, as ±1."""
+        return 2.0 * pairs - 1.0 if self.config["centred"] else pairs
+
+    def summarise(self, state: torch.Tensor, goal: torch.Tensor,
+                  pair: torch.Tensor) -> torch.Tensor:
+        """The summary of each row that every bit of it sees (not called for ``"none"``).
+
+        Args:
+            state, goal: ``(B, n)`` float32 bits.
+            pair: ``(B, n)`` int64, each bit's pair number ``2 * state_i + goal_i``.
+
+        Returns:
+            ``(B, S)`` float32.
+        """
+        if self.config["summary"] == "pooled":
+            share = nn.functional.one_hot(pair, 4).float().mean(dim=-2)  # (B, 4)
+            return share @ torch.relu(self.embed(self.pair_features))  # (B, pool_dim)
+        return (state != goal).float().mean(-1, keepdim=True)  # (B, 1)
 
     def forward(self, state_and_goal: torch.Tensor) -> torch.Tensor:
         state, goal = state_and_goal.chunk(2, dim=-1)
         pair = (2.0 * state + goal).long()  # (B, n): which of the four pairs each bit is
         features = self.pair_features.expand(*state.shape[:-1], 4, -1)  # (B, 4, F)
-        summary = self.config["summary"]
-        if summary != "none":
-            if summary == "pooled":
-                share = nn.functional.one_hot(pair, 4).float().mean(dim=-2)  # (B, 4)
-                pooled = share @ torch.relu(self.embed(self.pair_features))  # (B, pool_dim)
-            else:
-                differ = (state != goal).float()
-                pooled = differ.mean(-1, keepdim=True) if summary == "fraction" else \
-                    differ.sum(-1, keepdim=True)
+        if self.config["summary"] != "none":
+            summary = self.summarise(state, goal, pair)  # (B, S)
             features = torch.cat(
-                [features, pooled.unsqueeze(-2).expand(*features.shape[:-1], -1)], dim=-1)
+                [features, summary.unsqueeze(-2).expand(*features.shape[:-1], -1)], dim=-1)
         q_of_pair = self.output(torch.relu(self.hidden(features))).squeeze(-1)  # (B, 4)
         return q_of_pair.gather(-1, pair)
 
     def get_extra_state(self) -> dict[str, Any]:
+        # Saved in the state dict, so load_checkpoint can rebuild this network from it.
         return {"class": type(self).__name__, **self.config}
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
@@ -171,23 +198,18 @@ def _bitwise(state_dim: int, num_actions: int, hidden_dim: int, **options: Any) 
     return BitwiseQNetwork(hidden_dim, **options)
 
 
-# name -> factory(state_dim, num_actions, hidden_dim). main.py offers some of them (its
-# Q_NETWORKS); the others are variants for comparing what each part of a network contributes.
+# name -> factory(state_dim, num_actions, hidden_dim): the choices of main.py --q_network.
 Q_NETWORKS: dict[str, Callable[[int, int, int], nn.Module]] = {
     "mlp": lambda n, actions, hidden: QNetwork(2 * n, actions, hidden),
     "mlp_deep": lambda n, actions, hidden: MLPQNetwork(n, actions, hidden, num_layers=3),
     "mlp_relative": lambda n, actions, hidden: MLPQNetwork(n, actions, hidden, num_layers=1,
                                                            goal_relative=True),
     "bitwise": lambda n, actions, hidden: _bitwise(n, actions, hidden, summary="fraction"),
-    "bitwise_pooled": lambda n, actions, hidden: _bitwise(n, actions, hidden, summary="pooled"),
-    "bitwise_no_summary": lambda n, actions, hidden: _bitwise(n, actions, hidden,
-                                                              summary="none"),
-    "bitwise_count": lambda n, actions, hidden: _bitwise(n, actions, hidden, summary="count"),
     "bitwise_centred": lambda n, actions, hidden: _bitwise(n, actions, hidden,
                                                            summary="fraction", centred=True),
-    "bitwise_relative": lambda n, actions, hidden: _bitwise(n, actions, hidden,
-                                                            summary="fraction",
-                                                            goal_relative=True),
+    "bitwise_no_summary": lambda n, actions, hidden: _bitwise(n, actions, hidden,
+                                                              summary="none"),
+    "bitwise_pooled": lambda n, actions, hidden: _bitwise(n, actions, hidden, summary="pooled"),
 }
 
 
@@ -199,28 +221,21 @@ def build_q_network(kind: str, state_dim: int, num_actions: int, hidden_dim: int
     return Q_NETWORKS[kind](state_dim, num_actions, hidden_dim)
 
 
-def runs_at_any_num_bits(q_net: nn.Module) -> bool:
-    """True if no weight of ``q_net`` depends on the number of bits (it runs at any n)."""
-    return getattr(q_net, "any_num_bits", False)
+# The networks that save their class and sizes in their weights, by class name.
+SAVED_CLASSES: dict[str, type[nn.Module]] = {
+    cls.__name__: cls for cls in (MLPQNetwork, BitwiseQNetwork)}
 
 
-def copy_to_target(q_net: nn.Module, target_net: nn.Module) -> None:
-    """Hard target update: overwrite every weight of ``target_net`` with those of ``q_net``."""
-    target_net.load_state_dict(q_net.state_dict())
-
-
-SAVED_CLASSES = {cls.__name__: cls for cls in (MLPQNetwork, BitwiseQNetwork)}
-
-
-def load_checkpoint(run_dir: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+def load_checkpoint(run_dir: str | Path, classes: Mapping[str, type[nn.Module]] = SAVED_CLASSES
+                    ) -> tuple[nn.Module, dict[str, Any]]:
     """The trained Q-network and the checkpoint dict that ``trainer.train`` saved in ``run_dir``.
 
-    A ``MLPQNetwork`` or ``BitwiseQNetwork`` saves its class and sizes in its weights (as its
-    "extra state"), and is rebuilt from them; a ``QNetwork`` is rebuilt with the sizes of its
-    saved weights, as checkpoints from before the other networks existed are. The file is read
-    with ``weights_only=True``: tensors and plain values only, so loading a checkpoint never runs
-    code stored in it. Raises ``ValueError`` with a one-line message if ``run_dir`` holds no
-    ``q_network.pt``, or one that is not a plain checkpoint of one of these networks.
+    A network of ``classes`` saves its class name and sizes in its weights (as its "extra
+    state"), and is rebuilt from them; a ``QNetwork`` is rebuilt with the sizes of its saved
+    weights. The file is read with ``weights_only=True``: tensors and plain values only, so
+    loading a checkpoint never runs code stored in it. Raises ``ValueError`` with a one-line
+    message if ``run_dir`` holds no ``q_network.pt``, or one that is not a plain checkpoint of
+    one of these networks.
     """
     checkpoint_path = Path(run_dir) / "q_network.pt"
     if not checkpoint_path.is_file():
@@ -235,7 +250,7 @@ def load_checkpoint(run_dir: str | Path) -> tuple[nn.Module, dict[str, Any]]:
         weights = checkpoint["q_network"]
         if "_extra_state" in weights:
             config = dict(weights["_extra_state"])
-            q_net = SAVED_CLASSES[config.pop("class")](**config)
+            q_net = classes[config.pop("class")](**config)
         else:
             hidden_dim, input_dim = weights["hidden.weight"].shape
             num_actions = weights["output.weight"].shape[0]

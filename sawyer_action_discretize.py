@@ -20,18 +20,16 @@ relabeled goals, e.g. ``env.compute_reward(next_state, goal, None)``.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sawyer_reach_env import DEFAULT_FRAME_SKIP, SawyerReachXYEnv
+from sawyer_reach_env import SawyerReachXYEnv
 
 # Continuous action for each discrete action: a full unit (2 cm) along one axis.
 ACTION_DIRECTIONS = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]], dtype=np.float32)
-ACTION_MEANINGS = ("-x", "+x", "-y", "+y")
 
 
 class SawyerActionDiscretize(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -113,31 +111,6 @@ if DISCRETE_ENV_ID not in gym.registry:
     )
 
 
-def measure_steps_per_second(num_steps: int = 5000, seed: int = 0, **env_kwargs: Any) -> float:
-    """Time the discrete env with random actions, resetting whenever an episode ends.
-
-    Args:
-        num_steps: env steps to time (resets are timed too but not counted as steps).
-        seed: seeds the env and its action space.
-        env_kwargs: passed to `make_sawyer_reach_discrete`, e.g. ``frame_skip=50``.
-
-    Returns:
-        Env steps per second of wall-clock time.
-    """
-    env = make_sawyer_reach_discrete(**env_kwargs)
-    env.action_space.seed(seed)
-    actions = [env.action_space.sample() for _ in range(num_steps)]
-    start = time.perf_counter()
-    env.reset(seed=seed)
-    for action in actions:
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
-    elapsed = time.perf_counter() - start
-    env.close()
-    return num_steps / elapsed
-
-
 def _xy_box(box: spaces.Box) -> spaces.Box:
     return spaces.Box(low=box.low[:2], high=box.high[:2], dtype=np.float32)
 
@@ -145,9 +118,3 @@ def _xy_box(box: spaces.Box) -> spaces.Box:
 def _xy_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     # Fresh float32 copies of the first two coordinates (never views into the base env's arrays).
     return {key: np.array(value[:2], dtype=np.float32) for key, value in obs.items()}
-
-
-if __name__ == "__main__":
-    for frame_skip in (DEFAULT_FRAME_SKIP, 50):
-        rate = measure_steps_per_second(frame_skip=frame_skip)
-        print(f"frame_skip={frame_skip}: {rate:,.0f} env steps/s")

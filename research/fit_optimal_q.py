@@ -6,8 +6,8 @@
 
 When HER fails at large n, either exploration is to blame (the agent never sees the goals it
 would learn from) or the network is (it cannot learn the function fast enough even from perfect
-data). This script takes exploration out. It trains a Q-network of ``q_network.py`` (the
-assignment's ``QNetwork`` unless ``--q_network`` names another) by
+data). This script takes exploration out. It trains a Q-network of ``research.q_networks``
+(the assignment's ``QNetwork`` unless ``--q_network`` names another) by
 regression on the exact optimal Q-values of random states, goals and actions, with the trainer's
 batch size, learning rate and discount. Each sample carries the target of one action, as in a
 DQN update. Every ``--eval_every`` steps it prints the greedy policy's success rate at several
@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from main import OneLineErrorParser, float_in, integer_at_least
-from q_network import Q_NETWORKS, build_q_network
+from command_line import OneLineErrorParser, float_in, integer_at_least
+from research.q_networks import Q_NETWORKS, build_q_network
 from research.success_by_distance import default_distances
 
 
@@ -117,7 +117,7 @@ def fit_optimal_q(
     lr: float = 1e-3, gamma: float = 0.98, episodes: int = 200, seed: int = 0,
     q_network: str = "mlp",
 ) -> Iterator[FitProgress]:
-    """Regress a fresh Q-network of kind ``q_network`` (see ``q_network.Q_NETWORKS``) on
+    """Regress a fresh Q-network of kind ``q_network`` (see ``research.q_networks.Q_NETWORKS``) on
     optimal Q-values with Adam, yielding its progress every ``eval_every`` steps (and after the
     last step)."""
     torch.set_num_threads(1)  # as in trainer.train: a network this small runs best on one
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--hidden_dim", type=integer_at_least(1), default=256,
                         help="units in the Q-network's hidden layer")
     parser.add_argument("--q_network", choices=list(Q_NETWORKS), default="mlp",
-                        help="which Q-network to fit (q_network.Q_NETWORKS)")
+                        help="which Q-network to fit (research.q_networks.Q_NETWORKS)")
     parser.add_argument("--batch_size", type=integer_at_least(1), default=128,
                         help="samples per gradient step")
     parser.add_argument("--lr", type=float_in(0, float("inf"), low_inclusive=False,

@@ -35,16 +35,43 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from main import HER_TYPES, OneLineErrorParser, integer_at_least
+from command_line import OneLineErrorParser, integer_at_least
+from config import HER_TYPES
+from run_metrics import LEVEL, WINDOW, first_epoch_running_mean_reaches, scalar_series
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "research" / "results" / "network_study.jsonl"
 FIGURE = REPO / "research" / "figures" / "zero_shot"
 SCALING_FIGURE = REPO / "research" / "figures" / "scaling_networks"
-WINDOW, THRESHOLD = 50, 0.9
-# main.py, with every network of Q_NETWORKS as a choice of --q_network (main.py offers a few).
-RUN_MAIN = ("import signal, sys, main, q_network; main.Q_NETWORKS = tuple(q_network.Q_NETWORKS); "
-            "signal.signal(signal.SIGTERM, main.stop_like_ctrl_c); sys.exit(main.main())")
+THRESHOLD = LEVEL
+# main.py, with every network of research.q_networks as a choice of --q_network.
+RUN_MAIN = "import sys; from research.network_study import main_py; sys.exit(main_py())"
+
+
+def main_py() -> int:
+    """``main.py`` with the research networks too, for ``RUN_MAIN``: its flags are parsed with
+    ``--q_network`` set aside, so any key of ``research.q_networks.Q_NETWORKS`` passes, and the
+    trainer's table of networks is widened to build it."""
+    import dataclasses
+    import signal
+
+    import config
+    import main
+    import q_network
+    from research import q_networks
+
+    def parse_config(argv: list[str] | None = None) -> config.TrainConfig:
+        argv = list(sys.argv[1:] if argv is None else argv)
+        if "--q_network" not in argv:
+            return config.parse_config(argv)
+        at = argv.index("--q_network")
+        rest = config.parse_config(argv[:at] + argv[at + 2:])
+        return dataclasses.replace(rest, q_network=argv[at + 1])
+
+    q_network.Q_NETWORKS.update(q_networks.VARIANTS)
+    main.parse_config = parse_config
+    signal.signal(signal.SIGTERM, main.stop_like_ctrl_c)
+    return main.main()
 
 
 def load_average() -> float:
@@ -53,19 +80,6 @@ def load_average() -> float:
         return os.getloadavg()[0]
     except OSError:
         return -1.0
-
-
-def first_window_reaching(success: Sequence[float], window: int = WINDOW,
-                          threshold: float = THRESHOLD) -> int | None:
-    """The last epoch (0-based) of the first ``window`` epochs whose mean success rate reaches
-    ``threshold``, or None."""
-    total = sum(success[:window])
-    for end in range(window, len(success) + 1):
-        if end > window:
-            total += success[end - 1] - success[end - 1 - window]
-        if total / window >= threshold - 1e-9:
-            return end - 1
-    return None
 
 
 def best_window_mean(success: Sequence[float], window: int = WINDOW) -> float:
@@ -101,7 +115,7 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
     """Train with ``main.py`` (``RUN_MAIN``) in its own process; the epoch and the wall time
     (from the start of the process) at which the 50-epoch mean success rate first reaches
     0.9."""
-    from q_network import load_checkpoint
+    from research.q_networks import load_checkpoint
 
     with tempfile.TemporaryDirectory() as scratch:
         log_dir = Path(scratch) if log_dir is None else log_dir
@@ -122,7 +136,7 @@ def dqn_cell(num_bits: int, q_network: str, hidden_dim: int, her_type: str, seed
     success = [epoch["success_rate"] for epoch in history]
     seconds = [epoch["seconds"] for epoch in history]
     startup = wall - sum(seconds)  # imports, set-up and the final save
-    reached = first_window_reaching(success)
+    reached = first_epoch_running_mean_reaches(success, THRESHOLD, WINDOW)
     return {
         "study": "dqn", "num_bits": num_bits, "q_network": q_network, "hidden_dim": hidden_dim,
         "her_type": her_type, "seed": seed, "num_epochs": num_epochs,
@@ -222,7 +236,7 @@ def zero_shot(train_bits: Sequence[int], eval_bits: Sequence[int], num_epochs: i
               fixed_distances: Sequence[int], redo: bool) -> None:
     import torch
 
-    from q_network import load_checkpoint
+    from research.q_networks import load_checkpoint
 
     torch.set_num_threads(1)
     runs = REPO / "research" / "results" / "zero_shot_runs"
@@ -420,9 +434,7 @@ TIMINGS = [(100, 42, 100, []), (100, 43, 100, []), (100, 44, 100, []), (50, 42, 
 def compare_scalars(run_a: Path, run_b: Path) -> list[str]:
     """The scalar tags whose logged (epoch, value) series differ between two runs, wall-clock
     timings left out; each tag's values are compared exactly, and how many of them there are."""
-    from research.benchmark import read_scalars
-
-    a, b = read_scalars(run_a), read_scalars(run_b)
+    a, b = scalar_series(run_a), scalar_series(run_b)
     differing = sorted(set(a) ^ set(b))
     for tag in sorted(set(a) & set(b)):
         if tag != "timing/epoch_seconds" and a[tag] != b[tag]:
@@ -440,7 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
     for name in ("dqn", "fit", "zero_shot"):
         sub = commands.add_parser(name)
         sub.error = parser.error  # one-line errors for the subcommands too
-        sub.add_argument("--q_network", default="bitwise", help="a key of Q_NETWORKS")
+        sub.add_argument("--q_network", default="bitwise",
+                         help="a key of research.q_networks.Q_NETWORKS")
         sub.add_argument("--hidden_dim", type=integer_at_least(1), default=64)
         sub.add_argument("--redo", action="store_true", help="run a cell already recorded")
         if name in ("dqn", "fit"):
@@ -493,7 +506,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "q_network", None) is not None:
-        from q_network import Q_NETWORKS
+        from research.q_networks import Q_NETWORKS
 
         if args.q_network not in Q_NETWORKS:
             parser.error(f"argument --q_network: unknown {args.q_network!r}; choose from "

@@ -9,6 +9,7 @@ import torch
 
 import trainer
 from bit_flip_env import BitFlipEnv
+from config import TrainConfig
 from q_network import (
     Q_NETWORKS,
     BitwiseQNetwork,
@@ -16,8 +17,9 @@ from q_network import (
     build_q_network,
     copy_to_target,
     load_checkpoint,
-    runs_at_any_num_bits,
 )
+
+slow = pytest.mark.slow  # trains or runs main.py: more than a few seconds
 
 REPO = Path(__file__).resolve().parents[1]
 BITWISE = [kind for kind in Q_NETWORKS if kind.startswith("bitwise")]
@@ -139,17 +141,15 @@ def per_bit_reference(net: BitwiseQNetwork, states_and_goals: torch.Tensor) -> t
         s, g = state[:, i:i + 1], goal[:, i:i + 1]
         if config["centred"]:
             s, g = 2 * s - 1, 2 * g - 1
-        features = [s, g] + ([g - s] if config["goal_relative"] else [])
+        features = [s, g]
         if config["summary"] == "fraction":
             features.append(differ.mean(dim=1, keepdim=True))
-        elif config["summary"] == "count":
-            features.append(differ.sum(dim=1, keepdim=True))
         elif config["summary"] == "pooled":
             s_all, g_all = state, goal
             if config["centred"]:
                 s_all, g_all = 2 * s_all - 1, 2 * g_all - 1
-            every = [s_all, g_all] + ([g_all - s_all] if config["goal_relative"] else [])
-            features.append(torch.relu(net.embed(torch.stack(every, dim=-1))).mean(dim=1))
+            every = torch.stack([s_all, g_all], dim=-1)
+            features.append(torch.relu(net.embed(every)).mean(dim=1))
         hidden = torch.relu(net.hidden(torch.cat(features, dim=1)))
         columns.append(net.output(hidden))
     return torch.cat(columns, dim=1)
@@ -179,14 +179,12 @@ def test_a_bitwise_network_saved_at_6_bits_runs_at_50(tmp_path):
     torch.save({"q_network": build_q_network("bitwise", 6, 6, 16).state_dict()},
                tmp_path / "q_network.pt")
     loaded, _ = load_checkpoint(tmp_path)
-    assert runs_at_any_num_bits(loaded)
     assert loaded(torch.randint(0, 2, (3, 100)).float()).shape == (3, 50)
 
 
 @pytest.mark.parametrize("kind", MLPS)
 def test_an_mlp_has_weights_for_one_number_of_bits_only(kind):
     net = build_q_network(kind, 6, 6, 16)
-    assert not runs_at_any_num_bits(net)
     with pytest.raises(RuntimeError):
         net(torch.zeros(1, 100))
 
@@ -209,10 +207,11 @@ def test_a_bitwise_network_needs_one_action_per_bit():
         build_q_network("bitwise", 4, 3, 8)
 
 
-def test_main_offers_only_networks_the_trainer_knows():
-    import main
+def test_main_offers_exactly_the_networks_q_network_builds():
+    from config import Q_NETWORKS as CHOICES
 
-    assert main.Q_NETWORKS[0] == "mlp" and set(main.Q_NETWORKS) <= set(Q_NETWORKS)
+    assert CHOICES == tuple(Q_NETWORKS)
+    assert TrainConfig.q_network == "mlp"
 
 
 def test_main_refuses_a_bitwise_network_for_the_sawyer_arm_in_one_line(tmp_path):
@@ -227,10 +226,12 @@ def test_main_refuses_a_bitwise_network_for_the_sawyer_arm_in_one_line(tmp_path)
 def train_six_bits(tmp_path, name, **options):
     # 'final' draws no random numbers, so two runs in one process match whatever random source
     # the student's relabeling uses.
-    return trainer.train(BitFlipEnv(6), tmp_path / name, num_epochs=4, her_type="final",
-                         steps_per_episode=6, progress=False, seed=3, **options)
+    config = TrainConfig(num_bits=6, num_epochs=4, her_type="final", random_seed=3, **options)
+    return trainer.train(BitFlipEnv(6), tmp_path / name, config, steps_per_episode=6,
+                         progress=False)
 
 
+@slow
 @student_code
 def test_the_default_network_trains_exactly_as_the_assignment_network_did(tmp_path, monkeypatch):
     default = train_six_bits(tmp_path, "default")

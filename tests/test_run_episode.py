@@ -99,21 +99,24 @@ def test_action_is_the_argmax_over_concat_state_then_goal():
 def test_network_sees_one_float32_row_without_gradient_tracking():
     net = CoordinateNet()
     run_episode(ScriptedEnv(), net, steps_per_episode=3)
-    assert len(net.inputs) == 3, "call q_net once per step"
+    assert len(net.inputs) == 3, (
+        f"expected one q_net call per step of a 3-step episode, got {len(net.inputs)} calls")
     for t, x in enumerate(net.inputs):
         assert x.shape == (1, 4) and x.dtype == torch.float32, (
-            f"q_net's input must be one float32 row concat(state, goal), got {x.dtype} "
-            f"{tuple(x.shape)}")
+            f"expected q_net's input at step {t} to be one float32 row concat(state, goal) of "
+            f"shape (1, 4), got {x.dtype} {tuple(x.shape)}")
         np.testing.assert_array_equal(x.numpy()[0], [t, 0.0, 0.0, 2.5])
     assert net.grad_enabled == [False, False, False], (
-        "call q_net under torch.no_grad(): acting needs no gradient tracking")
+        f"expected q_net to be called without gradient tracking; it was on at steps "
+        f"{[t for t, on in enumerate(net.grad_enabled) if on]}")
 
 
 def test_actions_given_to_the_env_are_integers():
     env = ScriptedEnv()
     run_episode(env, CoordinateNet(), steps_per_episode=4)
     assert all(isinstance(a, (int, np.integer)) and not isinstance(a, bool) for a in env.actions), (
-        f"env.step must get a Python int (e.g. int(tensor.item())), got {env.actions}")
+        f"expected env.step to get integer actions, got "
+        f"{[type(a).__name__ for a in env.actions]}")
 
 
 def test_greedy_actions_on_bit_flip_match_the_network():
@@ -158,8 +161,7 @@ def test_returns_a_list_a_float_and_a_python_bool():
     assert isinstance(episodic_return, float), (
         f"episodic_return must be a float, got {type(episodic_return)}")
     assert type(succeeded) is bool, (
-        f"succeeded must be a Python bool (True or False), got {type(succeeded)}; "
-        "bool(...) makes one")
+        f"succeeded must be a Python bool (True or False), got {type(succeeded)}")
 
 
 def test_stops_when_the_episode_terminates():

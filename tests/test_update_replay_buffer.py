@@ -79,7 +79,9 @@ class Stored:
         observation, action, reward, next_observation = record
         observation = np.asarray(observation)
         next_observation = np.asarray(next_observation)
-        assert observation.shape == (2 * STATE_DIM,), "observation must be concat(state, goal)"
+        assert observation.shape == (2 * STATE_DIM,), (
+            f"expected an observation concat(state, goal) of shape ({2 * STATE_DIM},), "
+            f"got {observation.shape}")
         assert next_observation.shape == (2 * STATE_DIM,)
         self.state, self.goal = observation[:STATE_DIM], observation[STATE_DIM:]
         self.next_state, self.next_goal = next_observation[:STATE_DIM], next_observation[STATE_DIM:]
@@ -181,8 +183,8 @@ def test_episode_experience_is_left_unchanged(her_type):
     episode = make_episode(6)
     before = copy.deepcopy(episode)
     relabel(episode, her_type)
-    rule = "update_replay_buffer must leave episode_experience unchanged (copy before modifying)"
-    assert len(episode) == len(before), rule
+    rule = "update_replay_buffer changed the episode_experience it was given"
+    assert len(episode) == len(before), f"{rule}: {len(before)} transitions became {len(episode)}"
     for t, (after_step, before_step) in enumerate(zip(episode, before, strict=True)):
         assert len(after_step) == len(before_step), f"{rule}: transition {t} was replaced"
         for after_item, before_item in zip(after_step, before_step, strict=True):

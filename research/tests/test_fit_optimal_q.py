@@ -10,7 +10,6 @@ import pytest
 import torch
 from torch import nn
 
-from q_network import Q_NETWORKS
 from research.fit_optimal_q import (
     fit_optimal_q,
     greedy_success_rate,
@@ -18,6 +17,9 @@ from research.fit_optimal_q import (
     random_states_and_goals,
     regression_batch,
 )
+from research.q_networks import Q_NETWORKS
+
+pytestmark = pytest.mark.slow  # trains networks: seconds each
 
 REPO = Path(__file__).resolve().parents[2]
 

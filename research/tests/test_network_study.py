@@ -11,22 +11,13 @@ from torch import nn
 from research import network_study
 from research.network_study import (
     best_window_mean,
-    first_window_reaching,
     random_goal_distances,
     zero_shot_rates,
 )
 
+pytestmark = pytest.mark.slow  # trains networks: seconds each
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def test_first_window_reaching_is_the_last_epoch_of_the_first_window_at_threshold():
-    success = [0.0] * 10 + [1.0] * 9 + [0.0]
-    assert first_window_reaching(success, window=10, threshold=0.9) == 18
-    assert first_window_reaching(success, window=10, threshold=0.95) is None
-
-
-def test_a_run_shorter_than_the_window_never_reaches_it():
-    assert first_window_reaching([1.0] * 49) is None
 
 
 def test_best_window_mean_uses_the_whole_run_when_it_is_shorter_than_the_window():
@@ -182,11 +173,12 @@ def test_compare_names_a_scalar_that_differs_in_one_value(tmp_path):
 @pytest.mark.student_code  # trains with trainer.train, so it runs the students' code
 def test_a_bitwise_network_without_a_summary_learns_eight_bits_with_her(tmp_path):
     from bit_flip_env import BitFlipEnv
+    from config import TrainConfig
     from trainer import train
 
-    result = train(BitFlipEnv(8), tmp_path / "run", num_epochs=30, her_type="future",
-                   steps_per_episode=8, q_network="bitwise_no_summary", hidden_dim=16,
-                   progress=False, seed=0)
+    config = TrainConfig(num_bits=8, num_epochs=30, her_type="future",
+                         q_network="bitwise_no_summary", hidden_dim=16, random_seed=0)
+    result = train(BitFlipEnv(8), tmp_path / "run", config, steps_per_episode=8, progress=False)
     assert sum(s.success_rate for s in result.history[-10:]) / 10 >= 0.9
 
 
@@ -203,11 +195,13 @@ def test_pair_values_give_the_optimal_policy_only_when_both_differing_pairs_scor
 @pytest.mark.student_code  # trains with trainer.train, so it runs the students' code
 def test_the_pair_values_of_a_network_that_learned_rank_the_differing_pairs_first(tmp_path):
     from bit_flip_env import BitFlipEnv
+    from config import TrainConfig
     from q_network import load_checkpoint
     from trainer import train
 
-    train(BitFlipEnv(8), tmp_path / "run", num_epochs=30, her_type="future", steps_per_episode=8,
-          q_network="bitwise_no_summary", hidden_dim=16, progress=False, seed=0)
+    config = TrainConfig(num_bits=8, num_epochs=30, her_type="future",
+                         q_network="bitwise_no_summary", hidden_dim=16, random_seed=0)
+    train(BitFlipEnv(8), tmp_path / "run", config, steps_per_episode=8, progress=False)
     pairs = network_study.pair_values(load_checkpoint(tmp_path / "run")[0])
     assert set(pairs) == {"00", "01", "10", "11"}
     assert network_study.ranks_every_differing_bit_first(pairs)
@@ -224,3 +218,9 @@ def test_a_dqn_row_keeps_every_epochs_success_rate_and_the_pair_values():
     assert len(row["success_by_epoch"]) == 3
     assert all(0.0 <= rate <= 1.0 for rate in row["success_by_epoch"])
     assert set(row["pair_values"]) == {"00", "01", "10", "11"}
+
+
+@pytest.mark.student_code  # runs main.py, so it runs the students' code
+def test_a_dqn_cell_trains_a_network_that_main_py_does_not_offer():
+    row = network_study.dqn_cell(4, "bitwise_relative", 8, "final", seed=0, num_epochs=2)
+    assert row["q_network"] == "bitwise_relative" and len(row["success_by_epoch"]) == 2
