@@ -25,6 +25,14 @@ REQUIRED_MODULES = (
 )
 
 
+def check_python() -> str:
+    version = sys.version_info
+    if not (3, 11) <= version[:2] <= (3, 13):
+        raise RuntimeError(f"Python {version.major}.{version.minor}: the pinned packages need "
+                           "Python 3.11 to 3.13")
+    return f"Python {version.major}.{version.minor}.{version.micro}"
+
+
 def check_imports() -> str:
     versions = []
     for name in REQUIRED_MODULES:
@@ -128,6 +136,7 @@ def check_figures() -> str:
 
 
 CHECKS: list[tuple[str, Callable[[], str]]] = [
+    ("Python version", check_python),
     ("imports", check_imports),
     ("bit flip environment", check_bit_flip),
     ("Sawyer reach environment", check_sawyer),

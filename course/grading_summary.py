@@ -12,19 +12,18 @@ fails when the table and the points file disagree, so changing points means runn
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from course.grade import DEFAULT_MEMORY_MB, DEFAULT_POINTS
+from course.generated_docs import replace_block
+from course.grade import DEFAULT_MEMORY_MB
 from course.graded_tests import build_suite
+from course.listing import DEFAULT_POINTS, load_points
 
 REPO = Path(__file__).resolve().parent.parent
 HOMEWORK = REPO / "HOMEWORK.md"
-BEGIN = "<!-- BEGIN GENERATED grading -->"
-END = "<!-- END GENERATED grading -->"
 
 # The part of the homework each graded test belongs to, by the first word of its name. A new
 # prefix must be named here, so that no test lands in the table without a part.
@@ -79,20 +78,10 @@ def grading_table(points: dict[str, dict[str, Any]], time_limits_s: dict[str, fl
 
 
 def current_table(points_path: Path = DEFAULT_POINTS) -> str:
-    points = json.loads(points_path.read_text(encoding="utf-8"))["tests"]
+    points = load_points(points_path)
     groups, _ = build_suite()
     limits = {group.name: group.time_limit_s for group in groups}
     return grading_table(points, limits, DEFAULT_MEMORY_MB)
-
-
-def replace_block(text: str, block: str) -> str:
-    """``text`` with the lines between the BEGIN and END markers replaced by ``block``."""
-    lines = text.split("\n")
-    try:
-        begin, end = lines.index(BEGIN), lines.index(END)
-    except ValueError:
-        raise ValueError(f"HOMEWORK.md needs the whole lines {BEGIN!r} and {END!r}") from None
-    return "\n".join([*lines[:begin + 1], block, *lines[end:]])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,9 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     text = HOMEWORK.read_text(encoding="utf-8")
     try:
-        updated = replace_block(text, current_table())
+        updated = replace_block(text, "grading", current_table())
     except ValueError as problem:
-        print(f"error: {problem}", file=sys.stderr)
+        print(f"error: HOMEWORK.md {problem}", file=sys.stderr)
         return 1
     if args.check:
         if updated != text:

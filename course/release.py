@@ -21,7 +21,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from course import grading_summary, listing, make_autograder, make_handout
+from course import generated_docs, grading_summary, listing, make_autograder, make_handout
+from course.generated_docs import replace_block
 from course.markers import MarkerErrors
 from course.version import VERSION_FILE as AUTOGRADER_VERSION_FILE  # the grader reads it
 
@@ -64,8 +65,9 @@ def stale_pages(root: Path) -> list[str]:
     course/HIDDEN_TESTS.md, each with the command that regenerates it."""
     stale = []
     homework = (root / "HOMEWORK.md").read_text(encoding="utf-8")
-    if grading_summary.replace_block(homework, grading_summary.current_table()) != homework:
+    if replace_block(homework, "grading", grading_summary.current_table()) != homework:
         stale.append("HOMEWORK.md's grading table (run python -m course.grading_summary)")
+    stale += generated_docs.stale_blocks(root)
     if not listing.page_is_current():
         stale.append("course/HIDDEN_TESTS.md (run python -m course.listing --write)")
     return stale

@@ -11,24 +11,28 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+import config
+import experiments
 import main
 import run_records
 from tests.repo_copy import copy_repo, crash_in_reset, run_python
 
+slow = pytest.mark.slow  # trains or runs main.py: more than a few seconds
+
 REPO = Path(__file__).resolve().parent.parent
 
-HANDOUT_COMMANDS = [
-    "--env bit_flip --num_bits 6 --num_epochs 250 --her_type no_hindsight",
-    "--env=bit_flip --num_bits=6 --num_epochs=250 --her_type final",
-    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type no_hindsight",
-    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type final",
-    "--env=bit_flip --num_bits=25 --num_epochs=1000 --her_type no_hindsight",
-    "--env=bit_flip --num_bits=25 --num_epochs=1000 --her_type final",
-    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type random",
-    "--env=bit_flip --num_bits=15 --num_epochs=500 --her_type future",
-    "--env=sawyer_reach --num_epochs=1000 --her_type no_hindsight",
-    "--env=sawyer_reach --num_epochs=1000 --her_type final",
-]
+
+
+def documented_commands():
+    """The flags of every ``python main.py`` command in README.md's and HOMEWORK.md's text."""
+    commands = []
+    for page in ("README.md", "HOMEWORK.md"):
+        for line in (REPO / page).read_text(encoding="utf-8").splitlines():
+            if "python main.py --" in line:
+                flags = line.split("python main.py", 1)[1].split("#")[0].split("`")[0]
+                if "--env" in flags:  # a run, not e.g. --help
+                    commands.append(" ".join(flags.split()))
+    return commands
 
 
 def run_main(*args, timeout=120):
@@ -36,15 +40,29 @@ def run_main(*args, timeout=120):
                           text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("command", HANDOUT_COMMANDS)
-def test_handout_commands_parse(command):
-    args = main.build_parser().parse_args(command.split())
-    assert args.env in command and args.her_type in command
-    assert f"{args.num_epochs}" in command
+@pytest.mark.parametrize("command", documented_commands())
+def test_every_documented_command_parses(command):
+    settings = config.parse_config(command.split())
+    assert settings.her_type in command and f"{settings.num_epochs}" in command
+
+
+def test_the_documented_runs_are_the_runs_of_experiments_py():
+    def run_of(settings):
+        num_bits = settings.num_bits if settings.env == "bit_flip" else None
+        return settings.env, num_bits, settings.num_epochs, settings.her_type
+
+    documented = {run_of(config.parse_config(command.split()))
+                  for command in documented_commands()}
+    planned = {(run.env, run.num_bits, run.num_epochs, run.her_type)
+               for runs in experiments.EXPERIMENTS.values() for run in runs}
+    assert documented == planned, (
+        "README.md and HOMEWORK.md give other main.py runs than experiments.EXPERIMENTS: "
+        f"only in the pages {sorted(documented - planned, key=str)}, "
+        f"only in experiments.py {sorted(planned - documented, key=str)}")
 
 
 def test_defaults_are_the_2021_hyperparameters():
-    args = main.build_parser().parse_args([])
+    args = config.build_parser().parse_args([])
     assert (args.num_relabeled, args.num_episodes, args.opt_steps, args.batch_size) == (
         4, 16, 40, 128)
     assert (args.buffer_size, args.gamma, args.lr, args.hidden_dim) == (1_000_000, 0.98, 1e-3, 256)
@@ -52,8 +70,8 @@ def test_defaults_are_the_2021_hyperparameters():
 
 
 def test_seed_is_an_alias_of_random_seed():
-    assert main.build_parser().parse_args(["--seed", "7"]).random_seed == 7
-    assert main.build_parser().parse_args(["--random_seed=8"]).random_seed == 8
+    assert config.build_parser().parse_args(["--seed", "7"]).random_seed == 7
+    assert config.build_parser().parse_args(["--random_seed=8"]).random_seed == 8
 
 
 @pytest.mark.parametrize(
@@ -88,10 +106,23 @@ def test_unwritable_log_dir_exits_2_with_one_line(tmp_path):
 
 
 def test_default_run_name_has_env_bits_her_type_and_seed_and_no_colon():
-    args = main.build_parser().parse_args("--num_bits 15 --her_type future --seed 3".split())
-    name = main.default_run_name(args)
-    assert name == "bit_flip_15bits_future_seed3"
-    assert not set(name) & set('<>:"/\\|?*')
+    name = config.parse_config("--num_bits 15 --her_type future --seed 3".split())
+    assert name.run_name_or_default() == "bit_flip_15bits_future_seed3"
+    assert not set(name.run_name_or_default()) & set('<>:"/\\|?*')
+
+
+def test_default_run_name_names_a_network_other_than_the_assignments():
+    settings = config.parse_config("--num_bits 100 --q_network bitwise --seed 3".split())
+    assert settings.run_name_or_default() == "bit_flip_100bits_no_hindsight_bitwise_seed3"
+
+
+def test_every_flag_is_a_train_config_setting_with_its_default():
+    parsed = vars(config.build_parser().parse_args([]))
+    assert parsed == config.TrainConfig().to_dict()
+
+
+def test_a_sawyer_run_records_no_number_of_bits():
+    assert config.parse_config(["--env", "sawyer_reach"]).to_dict()["num_bits"] is None
 
 
 def test_existing_run_folder_is_never_reused(tmp_path):
@@ -102,6 +133,7 @@ def test_existing_run_folder_is_never_reused(tmp_path):
     assert (first / "keep.txt").read_text() == "old run"
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code
 def test_short_run_trains_and_writes_its_folder(tmp_path):
     result = run_main("--env", "bit_flip", "--num_bits", "4", "--num_epochs", "3",
@@ -112,6 +144,7 @@ def test_short_run_trains_and_writes_its_folder(tmp_path):
     assert list(run_dir.glob("events.out.tfevents.*"))
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code
 def test_bit_flip_runs_without_mujoco(tmp_path):
     # Importing mujoco fails in this interpreter, as on a machine without it.
@@ -126,6 +159,7 @@ def test_bit_flip_runs_without_mujoco(tmp_path):
     assert result.returncode == 0, result.stderr
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code
 @pytest.mark.skipif(sys.platform == "win32", reason="signals to a child process are POSIX-only")
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["ctrl_c", "kill"])
@@ -165,6 +199,7 @@ def test_help_describes_every_flag():
         assert flag in result.stdout
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code
 def test_config_and_checkpoint_record_the_code_status_times_and_versions(tmp_path):
     result = run_main("--num_bits", "3", "--num_epochs", "2", "--log_dir", str(tmp_path))
@@ -179,6 +214,7 @@ def test_config_and_checkpoint_record_the_code_status_times_and_versions(tmp_pat
     assert torch.load(run_dir / "q_network.pt", weights_only=True)["provenance"] == provenance
 
 
+@slow
 def test_run_that_fails_before_its_first_epoch_leaves_its_name_free(tmp_path):
     repo = copy_repo(tmp_path / "repo")
     crash_in_reset(repo, 1, "NotImplementedError('fill in run_episode')")
@@ -189,6 +225,7 @@ def test_run_that_fails_before_its_first_epoch_leaves_its_name_free(tmp_path):
     assert list((repo / "logs").iterdir()) == []
 
 
+@slow
 @pytest.mark.student_code  # trains, so it runs the students' code (tests/conftest.py)
 def test_run_that_crashes_after_an_epoch_keeps_its_folder_marked_crashed(tmp_path):
     repo = copy_repo(tmp_path / "repo")
