@@ -15,11 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from course import report
-from course.graded_tests import GradedTest, build_suite, shipping_twins
+from course.graded_tests import build_suite, shipping_twins
+from course.graded_tests.base import GradedTest
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_POINTS = Path(__file__).resolve().parent / "points.json"
@@ -27,8 +29,25 @@ HIDDEN_TESTS_PAGE = Path(__file__).resolve().parent / "HIDDEN_TESTS.md"
 PUBLIC = report.PUBLIC
 
 
-def load_points(path: Path = DEFAULT_POINTS) -> dict[str, dict[str, Any]]:
-    return json.loads(path.read_text(encoding="utf-8"))["tests"]
+VISIBILITIES = ("visible", "hidden", "after_due_date", "after_published")
+
+
+def load_points(path: Path = DEFAULT_POINTS,
+                tests: Sequence[GradedTest] | None = None) -> dict[str, dict[str, Any]]:
+    """Points and visibility per test, checked; with ``tests``, the file must name exactly
+    theirs. Raises ``ValueError`` with what is wrong."""
+    entries = json.loads(path.read_text(encoding="utf-8"))["tests"]
+    if tests is not None:
+        names = {test.name for test in tests}
+        missing, extra = sorted(names - set(entries)), sorted(set(entries) - names)
+        if missing or extra:
+            raise ValueError(f"{path}: no points for {missing}; points for unknown tests {extra}")
+    for name, entry in entries.items():
+        if not isinstance(entry.get("points"), int | float) or entry["points"] < 0:
+            raise ValueError(f"{path}: {name}: points must be a number >= 0")
+        if entry.get("visibility") not in VISIBILITIES:
+            raise ValueError(f"{path}: {name}: visibility must be one of {VISIBILITIES}")
+    return entries
 
 
 def rows(tests: list[GradedTest], points: dict[str, dict[str, Any]]) -> list[dict[str, str]]:

@@ -20,12 +20,14 @@ stored values, the return, success and the length, so one slip of form costs poi
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from course.graded_tests import CheckFailed, GradedTest, Group, Probe, probe_rng
+from course.graded_tests.base import CheckFailed, GradedTest, Group, Probe, probe_rng
+from course.graded_tests.owners import Owner, owned_check, probes_read
 from course.graded_tests.values import finite, integer, number, sequence, show, vector
 
 TIME_LIMIT_S = 60.0
@@ -361,17 +363,21 @@ ASPECTS = {
 BEHAVIOUR = ("length", "greedy", "transitions", "success")  # what the behaviour tests judge
 
 
-def make_check(probes: list[Probe], aspects: tuple[str, ...]):
-    def check(data: dict[str, Any]) -> str:
-        steps = 0
-        for probe in probes:
-            for call in parse_calls(data[probe.id], probe.args):
-                steps += len(call.steps)
-                for aspect in aspects:
-                    ASPECTS[aspect](call, probe.args)
+def judge(probes: Sequence[Probe], aspect: str, data: dict[str, Any]) -> None:
+    """Raises CheckFailed if ``aspect`` does not hold in every call of every probe."""
+    for probe in probes:
+        for call in parse_calls(data[probe.id], probe.args):
+            ASPECTS[aspect](call, probe.args)
+
+
+def make_check(probes: list[Probe], aspects: tuple[str, ...],
+               owners: dict[str, tuple[Owner, ...]] | None = None):
+    def done(data: dict[str, Any]) -> str:
+        steps = sum(len(call.steps) for probe in probes
+                    for call in parse_calls(data[probe.id], probe.args))
         return f"{len(probes)} run(s), {steps} steps checked"
 
-    return check
+    return owned_check(judge, probes, aspects, owners or {}, done)
 
 
 # --- the tests ----------------------------------------------------------------------------------
@@ -390,8 +396,6 @@ def build() -> tuple[list[Group], list[GradedTest]]:
         "float32_env": scripted_probe("episode/float32_env", 3, 4, 4, obs_dtype="float32"),
     }
     bit_flip = [bit_flip_probe(f"episode/bit_flip_{bits}", bits) for bits in (8, 5, 12)]
-    public_group = Group("run_episode", (*public.values(), *bit_flip), TIME_LIMIT_S)
-
     randomised = [_random_probe(i) for i in range(NUM_RANDOM_EPISODES)]
     hidden = {
         "one_step": scripted_probe("episode/one_step", 3, 4, 1),
@@ -402,51 +406,70 @@ def build() -> tuple[list[Group], list[GradedTest]]:
         "success_first_only": scripted_probe("episode/success_first_only", 3, 4, 8,
                                              success_at=(1,)),
     }
-    hidden_group = Group("run_episode_hidden", (*randomised, *hidden.values()), TIME_LIMIT_S)
-
-    def test(name: str, description: str, group: Group, chosen: list[Probe],
-             *aspects: str) -> GradedTest:
-        return GradedTest(f"run_episode.{name}", description, group.name,
-                          tuple(probe.id for probe in chosen), make_check(chosen, aspects))
-
+    # One group: a hidden test reads the public probes of the rules it does not own (to see
+    # whether their owner already charges a slip); the grader still runs the probes that only
+    # hidden tests read in a child of their own.
+    group = Group("run_episode", (*public.values(), *bit_flip, *randomised, *hidden.values()),
+                  TIME_LIMIT_S)
     every_public = [*public.values(), *bit_flip]
+    success_probes = [public["success_middle"], public["success_last"], public["no_success"],
+                      public["terminated"]]
+    # The owner of each behaviour rule that other tests judge again on other episodes; the
+    # three stopping rules share the length check, each on the episodes of its own ending.
+    owners = {
+        "greedy": (Owner("run_episode.greedy_action", tuple(every_public)),),
+        "transitions": (Owner("run_episode.transitions", (public["greedy"], public["terminated"],
+                                                          public["truncated"])),),
+        "length": (Owner("run_episode.stops_when_terminated", (public["terminated"],)),
+                   Owner("run_episode.stops_when_truncated", (public["truncated"],)),
+                   Owner("run_episode.stops_after_steps_per_episode", (public["step_limit"],))),
+        "success": (Owner("run_episode.success_at_any_step", tuple(success_probes)),),
+    }
+
+    def test(name: str, description: str, chosen: list[Probe], *aspects: str) -> GradedTest:
+        full_name = f"run_episode.{name}"
+        # A test owns the rules whose owner it is; it defers the others to their owners.
+        deferred = {aspect: owned for aspect, owned in owners.items()
+                    if all(owner.test != full_name for owner in owned)}
+        return GradedTest(full_name, description, group.name,
+                          probes_read(chosen, deferred, aspects),
+                          make_check(chosen, aspects, deferred))
+
+    also = "; a slip that a public test already charges is not charged again"
     tests = [
         test("greedy_action", "the env gets the greedy action: argmax of q_net over "
-             "concat(state, goal)", public_group, every_public, "greedy"),
+             "concat(state, goal)", every_public, "greedy"),
         test("network_input", "q_net gets one float32 row concat(state, goal) per step, without "
-             "gradient tracking", public_group, [public["greedy"], public["terminated"]],
-             "network_input"),
-        test("integer_actions", "env.step gets a Python int", public_group, [public["greedy"]],
+             "gradient tracking", [public["greedy"], public["terminated"]], "network_input"),
+        test("integer_actions", "env.step gets a Python int", [public["greedy"]],
              "integer_actions"),
         test("transitions", "episode_experience holds (state, action, reward, next_state, goal) "
-             "of every step; episodic_return is the sum of the rewards", public_group,
+             "of every step; episodic_return is the sum of the rewards",
              [public["greedy"], public["terminated"], public["truncated"]], "transitions"),
         test("float32", "states, next_states and goals are NumPy float32 arrays, whatever the "
-             "env returns", public_group, [public["greedy"], public["truncated"]], "float32"),
+             "env returns", [public["greedy"], public["truncated"]], "float32"),
         test("stops_when_terminated", "the episode ends at the step that returns terminated",
-             public_group, [public["terminated"]], "length"),
+             [public["terminated"]], "length"),
         test("stops_when_truncated", "the episode ends at the step that returns truncated",
-             public_group, [public["truncated"]], "length"),
+             [public["truncated"]], "length"),
         test("stops_after_steps_per_episode", "at most steps_per_episode steps are taken",
-             public_group, [public["step_limit"]], "length"),
+             [public["step_limit"]], "length"),
         test("success_at_any_step", "succeeded is True when the goal was reached at any step "
-             "(first, middle or last), False otherwise", public_group,
-             [public["success_middle"], public["success_last"], public["no_success"],
-              public["terminated"]], "success"),
+             "(first, middle or last), False otherwise", success_probes, "success"),
         test("new_episode_each_call", "each call resets the env and starts a new episode",
-             public_group, [public["two_calls"]], "length", "new_episode"),
-        test("bit_flip", "on the bit-flip env: greedy actions, transitions, length and success",
-             public_group, bit_flip, "greedy", "length", "transitions", "success"),
+             [public["two_calls"]], "length", "transitions", "new_episode"),
+        test("bit_flip", "on the bit-flip env: greedy actions, transitions, length and success"
+             + also, bit_flip, "greedy", "length", "transitions", "success"),
         test("return_types", "run_episode returns a list, a float and a Python bool",
-             public_group, every_public, "types"),
+             every_public, "types"),
         test("random_episodes", "random episodes: 1 to 8 dimensions, 2 to 7 actions, 1 to 15 "
-             "steps, ending by termination, truncation or the step limit", hidden_group,
-             randomised, *BEHAVIOUR),
+             "steps, ending by termination, truncation or the step limit" + also, randomised,
+             *BEHAVIOUR),
         test("length_one", "episodes of one step: steps_per_episode = 1, and termination at "
-             "the first step", hidden_group,
-             [hidden["one_step"], hidden["terminated_at_first"]], *BEHAVIOUR),
+             "the first step" + also, [hidden["one_step"], hidden["terminated_at_first"]],
+             *BEHAVIOUR),
         test("success_edge_cases", "success on the step that truncates, and success only at the "
-             "first step of a longer episode", hidden_group,
+             "first step of a longer episode" + also,
              [hidden["success_as_truncated"], hidden["success_first_only"]], "length", "success"),
     ]
-    return [public_group, hidden_group], tests
+    return [group], tests

@@ -25,13 +25,15 @@ from __future__ import annotations
 import functools
 import sys
 from collections import Counter
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from course.graded_tests import CheckFailed, GradedTest, Group, Probe, Skipped, probe_rng
+from course.graded_tests.base import CheckFailed, GradedTest, Group, Probe, Skipped, probe_rng
+from course.graded_tests.owners import Owner, owned_check, probes_read
 from course.graded_tests.values import finite, integer, number, vector
 
 STRATEGIES = ("final", "future", "random")
@@ -264,6 +266,16 @@ def require_copies(stored: list[Stored], args: dict[str, Any]) -> None:
                               "copy (a copy whose goal differs from the episode's goal)")
 
 
+def check_attempted(stored: list[Stored], args: dict[str, Any]) -> None:
+    """A strategy that stores no relabeled copy at all has nothing of its own to judge: every
+    test of that strategy fails, so a branch left empty loses all of the strategy's points
+    (its slips are charged once, by the tests that own them)."""
+    if not any(not item.original for item in stored):
+        raise CheckFailed(f"her_type '{args['her_type']}' stored no relabeled copy of any "
+                          f"transition of this {len(args['actions'])}-step episode: nothing of "
+                          f"'{args['her_type']}' to judge")
+
+
 def check_goals(stored: list[Stored], args: dict[str, Any]) -> None:
     her_type, num_steps = args["her_type"], len(args["actions"])
     require_copies(stored, args)
@@ -318,7 +330,9 @@ def check_originals(stored: list[Stored], args: dict[str, Any]) -> None:
 
 
 def check_coverage(stored: list[Stored], args: dict[str, Any]) -> None:
-    """Every allowed goal step is drawn, each about equally often (loose bounds: +-30%)."""
+    """Every allowed goal step is drawn, each about equally often (loose bounds: +-30%).
+
+    Whether goals come from the allowed steps at all is the goal rule's (``check_goals``)."""
     her_type, num_steps = args["her_type"], len(args["actions"])
     require_copies(stored, args)
     drawn = {t: Counter() for t in range(num_steps)}
@@ -327,10 +341,6 @@ def check_coverage(stored: list[Stored], args: dict[str, Any]) -> None:
             drawn[item.t][item.goal_index] += 1
     for t, counts in drawn.items():
         allowed = allowed_goal_steps(her_type, t, num_steps)
-        outside = sorted(set(counts) - set(allowed), key=str)
-        if outside:
-            raise CheckFailed(f"her_type '{her_type}': transition {t} drew goals from steps "
-                              f"{outside}; allowed {allowed.start}..{allowed.stop - 1}")
         expected = sum(counts.values()) / len(allowed)
         for index in allowed:
             if abs(counts[index] - expected) > 0.3 * expected:
@@ -342,6 +352,7 @@ def check_coverage(stored: list[Stored], args: dict[str, Any]) -> None:
 
 
 ASPECTS = {
+    "attempted": lambda stored, args, data: check_attempted(stored, args),
     "copies": lambda stored, args, data: check_copies(stored, args),
     "goal": lambda stored, args, data: check_goals(stored, args),
     "reward": lambda stored, args, data: check_rewards(stored, args),
@@ -351,19 +362,21 @@ ASPECTS = {
 }
 
 
-def make_check(probes: dict[str, Probe], aspects: tuple[str, ...]):
+def judge(probes: Sequence[Probe], aspect: str, data: dict[str, Any]) -> None:
+    """Raises CheckFailed if ``aspect`` does not hold for every probe's stored transitions."""
+    for probe in probes:
+        ASPECTS[aspect](parse(data[probe.id], probe.args), probe.args, data[probe.id])
+
+
+def make_check(probes: dict[str, Probe], aspects: tuple[str, ...],
+               owners: dict[str, tuple[Owner, ...]] | None = None):
     """A check that parses each probe's adds and tests the given aspects on all of them."""
 
-    def check(data: dict[str, Any]) -> str:
-        adds = 0
-        for probe_id, probe in probes.items():
-            stored = parse(data[probe_id], probe.args)
-            adds += len(stored)
-            for aspect in aspects:
-                ASPECTS[aspect](stored, probe.args, data[probe_id])
+    def done(data: dict[str, Any]) -> str:
+        adds = sum(len(parse(data[probe_id], probe.args)) for probe_id, probe in probes.items())
         return f"{len(probes)} episode(s), {adds} stored transitions checked"
 
-    return check
+    return owned_check(judge, list(probes.values()), aspects, owners or {}, done)
 
 
 # --- the tests ----------------------------------------------------------------------------------
@@ -397,87 +410,101 @@ def _strategy(her_type: str) -> tuple[Group, list[GradedTest]]:
             "hidden": _distance_probe(f"{her_type}/many_draws", 8, 2, her_type, 1600, seed=5),
         }
         probes.extend(draws.values())
+    envs = {
+        "bit_flip": relabel_probe(f"bit_flip/{her_type}",
+                                  bit_flip_episode(probe_rng(f"bit_flip/{her_type}"), 5, 6),
+                                  her_type, 4, seed=20),
+        "sawyer": relabel_probe(f"sawyer/{her_type}",
+                                sawyer_episode(probe_rng(f"sawyer/{her_type}"), 8),
+                                her_type, 4, seed=21),
+    }
+    probes.extend(envs.values())
     group = Group(f"relabel_{her_type}", tuple(probes), TIME_LIMIT_S)
-
-    def test(name: str, description: str, chosen: list[Probe], *aspects: str) -> GradedTest:
+    owners = {
+        "unchanged": (Owner(f"{her_type}.episode_unchanged", (basic, seven)),),
+        "copies": (Owner(f"{her_type}.copies", (basic, seven)),),
+        "goal": (Owner(f"{her_type}.goal", (basic,)),),
+        "reward": (Owner(f"{her_type}.reward", (basic, seven)),),
+        "originals": (Owner(f"{her_type}.originals", (basic, seven)),),
+    }
+    if draws:
+        owners["coverage"] = (Owner(f"{her_type}.coverage", (draws["public"],)),)
+    tests = []
+    for name, description, chosen, aspects in _strategy_tests(her_type, basic, seven, one,
+                                                               randomised, draws, envs):
+        full_name = f"{her_type}.{name}"
         by_id = {probe.id: probe for probe in chosen}
-        return GradedTest(f"{her_type}.{name}", description, group.name, tuple(by_id),
-                          make_check(by_id, aspects))
+        # A test judges first that the episode was left unchanged, as every later rule reads
+        # the episode; it owns the rules whose owner it is and defers the others.
+        deferred = {aspect: owned for aspect, owned in owners.items()
+                    if all(owner.test != full_name for owner in owned)}
+        tests.append(GradedTest(full_name, description, group.name,
+                                probes_read(chosen, deferred, aspects),
+                                make_check(by_id, aspects, deferred)))
+    return group, tests
 
+
+def _strategy_tests(her_type: str, basic: Probe, seven: Probe, one: Probe,
+                    randomised: list[Probe], draws: dict[str, Probe], envs: dict[str, Probe]
+                    ) -> list[tuple[str, str, list[Probe], tuple[str, ...]]]:
+    """(name, description, probes, aspects) of each test of one strategy."""
     count = "exactly one relabeled copy" if her_type == "final" else "num_relabeled copies"
     goal_rule = {
         "final": "the next_state of the episode's last transition",
         "future": "the next_state of a transition t' with t <= t' <= T - 1",
         "random": "the next_state of a transition of the episode (0 <= t' <= T - 1)",
     }[her_type]
+    also = "; a slip that a public test already charges is not charged again"
     tests = [
-        test("copies", f"her_type '{her_type}' adds {count} of each transition",
-             [basic, seven], "copies"),
-        test("goal", f"her_type '{her_type}': the relabeled goal is {goal_rule}", [basic],
-             "goal"),
-        test("reward", f"her_type '{her_type}': the relabeled reward is "
-             "env_reward_function(next_state, new_goal)", [basic, seven], "reward"),
-        test("originals", f"her_type '{her_type}': every transition is also stored once as it "
-             "happened", [basic, seven], "originals"),
-        test("episode_unchanged", f"her_type '{her_type}': episode_experience is left unchanged "
-             "(its list and its arrays)", [basic, seven], "unchanged"),
+        ("copies", f"her_type '{her_type}' adds {count} of each transition", [basic, seven],
+         ("unchanged", "copies")),
+        ("goal", f"her_type '{her_type}': the relabeled goal is {goal_rule}", [basic],
+         ("unchanged", "goal")),
+        ("reward", f"her_type '{her_type}': the relabeled reward is "
+         "env_reward_function(next_state, new_goal), for the goal the copy carries",
+         [basic, seven], ("unchanged", "reward")),
+        ("originals", f"her_type '{her_type}': every transition is also stored once as it "
+         "happened", [basic, seven], ("unchanged", "originals")),
+        ("episode_unchanged", f"her_type '{her_type}': episode_experience is left unchanged "
+         "(its list and its arrays)", [basic, seven], ("unchanged",)),
     ]
     if draws:
-        tests.append(test("coverage", f"her_type '{her_type}': over 1000 draws per transition "
-                          "the goal steps cover the allowed range uniformly", [draws["public"]],
-                          "coverage"))
-        tests.append(test("many_draws", f"her_type '{her_type}': range and uniform coverage "
-                          "over 1600 draws per transition of an 8-step episode",
-                          [draws["hidden"]], "coverage"))
-    tests.append(test("random_episodes", f"her_type '{her_type}' on random episodes of 1 to 12 "
-                      "steps and 1 to 7 dimensions, num_relabeled 1 to 6", randomised,
-                      "copies", "goal", "reward", "originals"))
-    tests.append(test("length_one", f"her_type '{her_type}' on an episode of one step: the "
-                      "goal is its own next_state", [one], "copies", "goal", "reward",
-                      "originals"))
-    return group, tests
+        tests.append(("coverage", f"her_type '{her_type}': over 1000 draws per transition the "
+                      "goal steps cover the allowed range uniformly", [draws["public"]],
+                      ("unchanged", "goal", "coverage")))
+        tests.append(("many_draws", f"her_type '{her_type}': uniform coverage over 1600 draws "
+                      "per transition of an 8-step episode" + also, [draws["hidden"]],
+                      ("unchanged", "goal", "coverage")))
+    tests.append(("random_episodes", f"her_type '{her_type}' on random episodes of 1 to 12 "
+                  "steps and 1 to 7 dimensions, num_relabeled 1 to 6" + also, randomised,
+                  ("unchanged", "copies", "goal", "reward", "originals")))
+    tests.append(("length_one", f"her_type '{her_type}' on an episode of one step: the goal is "
+                  "its own next_state" + also, [one],
+                  ("unchanged", "copies", "goal", "reward", "originals")))
+    # One test per environment: the reward of the goal each copy carries, whatever goal it is
+    # (which goal is the goal test's), from the env's own compute_reward.
+    tests.append(("bit_flip_reward", f"her_type '{her_type}' on a bit-flip episode: relabeled "
+                  "rewards come from BitFlipEnv.compute_reward" + also, [envs["bit_flip"]],
+                  ("unchanged", "reward")))
+    tests.append(("sawyer_reward", f"her_type '{her_type}' on a Sawyer reach episode: relabeled "
+                  "rewards come from the Sawyer env's compute_reward" + also, [envs["sawyer"]],
+                  ("unchanged", "reward")))
+    # No test of a strategy passes if the strategy relabeled nothing (check_attempted).
+    return [(name, description, chosen, ("attempted", *aspects))
+            for name, description, chosen, aspects in tests]
 
 
 def build() -> tuple[list[Group], list[GradedTest]]:
+    # Each strategy's probes, its env probes included, run in a group of its own, so a hang or
+    # a crash in one strategy costs only that strategy's tests; no_hindsight (given code) too.
     groups, tests = [], []
     for her_type in STRATEGIES:
         group, strategy_tests = _strategy(her_type)
         groups.append(group)
         tests.extend(strategy_tests)
-
-    bit_flip = {her_type: relabel_probe(f"bit_flip/{her_type}",
-                                        bit_flip_episode(probe_rng(f"bit_flip/{her_type}"), 5, 6),
-                                        her_type, 4, seed=20) for her_type in STRATEGIES}
-    sawyer = {her_type: relabel_probe(f"sawyer/{her_type}",
-                                      sawyer_episode(probe_rng(f"sawyer/{her_type}"), 8),
-                                      her_type, 4, seed=21) for her_type in STRATEGIES}
     plain = _distance_probe("no_hindsight/basic", 6, 3, "no_hindsight", 4)
-    # A strategy's env probes run with its other probes, so a hang or a crash in one strategy
-    # costs only that strategy's tests; no_hindsight (given code) has a group of its own.
-    by_strategy = {group.name: group for group in groups}
-    for her_type in STRATEGIES:
-        name = f"relabel_{her_type}"
-        by_strategy[name] = replace(by_strategy[name], probes=(
-            *by_strategy[name].probes, bit_flip[her_type], sawyer[her_type]))
-    groups = [*by_strategy.values(), Group("relabel_no_hindsight", (plain,), TIME_LIMIT_S)]
-
-    def env_test(name: str, description: str, probe: Probe) -> GradedTest:
-        group = next(group.name for group in groups if probe in group.probes)
-        return GradedTest(name, description, group, (probe.id,),
-                          make_check({probe.id: probe}, ("copies", "goal", "reward")))
-
-    # One test per strategy and environment, so a strategy's points depend on it alone.
-    for her_type in STRATEGIES:
-        tests.append(env_test(f"{her_type}.bit_flip_reward", f"her_type '{her_type}' on a "
-                              "bit-flip episode: relabeled rewards come from "
-                              "BitFlipEnv.compute_reward", bit_flip[her_type]))
-        tests.append(env_test(f"{her_type}.sawyer_reward", f"her_type '{her_type}' on a Sawyer "
-                              "reach episode: relabeled rewards come from the Sawyer env's "
-                              "compute_reward", sawyer[her_type]))
+    groups.append(Group("relabel_no_hindsight", (plain,), TIME_LIMIT_S))
     tests.append(GradedTest("no_hindsight.unchanged", "no_hindsight stores each transition once, "
                             "as it happened (given code)", "relabel_no_hindsight", (plain.id,),
                             make_check({plain.id: plain}, ("copies", "originals", "unchanged"))))
-    # The report lists a strategy's tests together.
-    order = {her_type: k for k, her_type in enumerate(STRATEGIES)}
-    tests.sort(key=lambda test: order.get(test.name.split(".")[0], len(order)))
     return groups, tests

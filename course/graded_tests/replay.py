@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests import CheckFailed
+from course.graded_tests.base import CheckFailed
 
 VALUE_ATOL = 1e-6  # recorded values are float32 data of 0s and 1s: exact for honest code
 Q_ATOL = 1e-5  # a recorded action is greedy if its Q-value is this close to the largest
@@ -312,9 +312,11 @@ def replay_training(record: dict[str, Any], root: Path, *, num_bits: int, num_ep
             # train prints a line every tenth of the run: not for the grader's output
             with tempfile.TemporaryDirectory(prefix="replay-") as run_dir, \
                     contextlib.redirect_stdout(io.StringIO()):
-                result = given.train(env, run_dir, num_epochs=num_epochs, her_type=her_type,
-                                     steps_per_episode=num_bits, num_episodes=num_episodes,
-                                     seed=seed, progress=False)
+                settings = given.TrainConfig(num_epochs=num_epochs, her_type=her_type,
+                                             num_episodes=num_episodes, random_seed=seed)
+                given.configure_torch(settings.device)  # as the child did
+                result = given.train(env, run_dir, settings, steps_per_episode=num_bits,
+                                     progress=False)
         finally:
             torch.set_num_threads(threads)
             random.setstate(states[0])

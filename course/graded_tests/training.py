@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests import CheckFailed, GradedTest, Group, Probe
+from course.graded_tests.base import CheckFailed, GradedTest, Group, Probe
 from course.graded_tests.replay import replay_training
 
 TIME_LIMIT_S = 180.0

@@ -9,6 +9,8 @@ import pytest
 
 from course import grade, report
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 REPO = Path(__file__).resolve().parents[2]
 TIME_LIMIT_S = 20.0  # per child process: the reference needs 2 s, 9 s on a busy machine
 RELABEL, EPISODE = "final.copies", "run_episode.greedy_action"
@@ -37,8 +39,8 @@ CASES = {
          "run_episode.py": edited("run_episode.py", "from torch import nn\n",
                                   "from torch import nn\n\nraise RuntimeError('boom')\n")},
         [RELABEL, EPISODE]),
-    "exit_at_import": ({"trainer.py": edited("trainer.py", "from tqdm import tqdm\n",
-                                             "from tqdm import tqdm\n\nsys.exit(0)\n")},
+    "exit_at_import": ({"trainer.py": edited("trainer.py", "from torch import nn\n",
+                                             "from torch import nn\n\nraise SystemExit(0)\n")},
                        [RELABEL]),
     "infinite_loop": (
         {"trainer.py": reference("trainer.py"),
@@ -46,7 +48,7 @@ CASES = {
                                   EPISODE_LOOP + "        while True:\n            pass\n")},
         [RELABEL, EPISODE]),
     "huge_output": ({"trainer.py": edited(
-        "trainer.py", TRAINER_CALL, TRAINER_CALL + "    sys.stdout.write('x' * 20_000_000)\n")},
+        "trainer.py", TRAINER_CALL, TRAINER_CALL + "    print('x' * 20_000_000, end='')\n")},
         [RELABEL]),
     "changed_signature": ({"trainer.py": edited(
         "trainer.py", "    env_reward_function: RewardFunction,\n    num_relabeled: int = 4,\n",
@@ -161,3 +163,25 @@ def test_a_submission_cannot_fake_a_pass(tmp_path):
     graded = [test for test in results["tests"] if test["name"] != report.SUMMARY_NAME]
     assert len(graded) == 2 and all("FAILED" in test["output"] for test in graded)
     assert any("All tests passed! Score: 100/100" in text for text in grading.code_output)
+
+
+def test_a_hang_in_final_costs_only_final_and_the_training_test(tmp_path):
+    # Each strategy's probes run in children of their own, each with its own time limit; the
+    # training test relabels with 'final', so it is the one other test that loses its points.
+    submission = tmp_path / "final_hangs"
+    submission.mkdir()
+    (submission / "trainer.py").write_text(edited(
+        "trainer.py", "            new_goal = episode_experience[-1][3].copy()\n",
+        "            while True:\n                pass\n"))
+    grading = grade.grade_submission(submission, only=["final.*", "future.*", "random.*",
+                                                       "train.*"],
+                                     time_limit_s=TIME_LIMIT_S, jobs=2)
+    lost = {test.name for test in grading.tests if test.status == "failed"}
+    kept = {test.name for test in grading.tests if test.status == "passed"}
+    assert lost == {test.name for test in grading.tests
+                    if test.name.startswith("final.") and test.status != "skipped"} \
+        | {"train.six_bits_final"}, lost
+    assert kept and all(name.startswith(("future.", "random.")) for name in kept)
+    assert all(test.status != "failed" for test in grading.tests
+               if test.name.startswith(("future.", "random."))), lost
+    assert all("timed out" in test.message for test in grading.tests if test.name in lost)

@@ -1,6 +1,7 @@
 """Course tooling: the grader gives the reference full marks and the starter none, writes
 Gradescope's results.json, grades a folder of submissions, and the autograder zip works alone."""
 
+import ast
 import json
 import os
 import subprocess
@@ -11,13 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, make_autograder, report
+from course import grade, listing, make_autograder, report
 from course.graded_tests import build_suite
 from course.markers import find_regions, make_starter, stub
-from course.submission import find_submission
+from course.submission import STUDENT_FILES, find_submission
 
 REPO = Path(__file__).resolve().parents[2]
-STUDENT_FILES = ("trainer.py", "run_episode.py")
 
 
 def write_submission(folder, files):
@@ -38,7 +38,7 @@ def starter_files():
 def assignment_points():
     """Points and visibility of every graded test, as course/points.json gives them."""
     _, tests = build_suite()
-    return grade.load_points(grade.DEFAULT_POINTS, tests)
+    return listing.load_points(grade.DEFAULT_POINTS, tests)
 
 
 def total_points():
@@ -65,9 +65,26 @@ def graded(tmp_path_factory):
         return json.loads(out.read_text()), starter_grading.result()
 
 
+def test_graded_test_modules_import_the_shared_types_not_the_package_that_assembles_them():
+    # The package imports every module to build the suite; a module importing the package back
+    # would be a cycle, so the modules take their types from graded_tests.base.
+    package = REPO / "course" / "graded_tests"
+    importing_the_package = []
+    for module in sorted(package.glob("*.py")):
+        if module.name == "__init__.py":
+            continue
+        for node in ast.walk(ast.parse(module.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "course.graded_tests":
+                importing_the_package.append(module.name)
+            if isinstance(node, ast.Import) and any(
+                    alias.name == "course.graded_tests" for alias in node.names):
+                importing_the_package.append(module.name)
+    assert importing_the_package == []
+
+
 def test_points_file_names_every_graded_test_once():
     _, tests = build_suite()
-    points = grade.load_points(grade.DEFAULT_POINTS, tests)  # raises for a missing or extra name
+    points = listing.load_points(grade.DEFAULT_POINTS, tests)  # raises for a missing or extra name
     assert sorted(points) == sorted(test.name for test in tests)
     assert total_points() > 0 and 0 < count_tests(public=True) < len(points)
 
@@ -80,7 +97,7 @@ def test_a_points_file_without_a_graded_test_is_refused(tmp_path):
     path = tmp_path / "points.json"
     path.write_text(json.dumps(points))
     with pytest.raises(ValueError, match=dropped):
-        grade.load_points(path, tests)
+        listing.load_points(path, tests)
 
 
 def graded_tests(results):

@@ -5,8 +5,7 @@ import json
 
 import pytest
 
-import course.graded_tests as graded_tests
-from course.graded_tests import build_suite, episodes, relabel
+from course.graded_tests import base, build_suite, episodes, relabel
 
 
 def inputs_by_probe():
@@ -56,7 +55,7 @@ def test_no_two_probes_draw_the_same_inputs():
 
 def test_a_new_inputs_version_gives_every_drawn_probe_new_inputs(monkeypatch):
     before = inputs_by_probe()
-    monkeypatch.setattr(graded_tests, "INPUTS_VERSION", graded_tests.INPUTS_VERSION + "-next")
+    monkeypatch.setattr(base, "INPUTS_VERSION", base.INPUTS_VERSION + "-next")
     after = inputs_by_probe()
     assert set(after) == set(before)
     drawn = [probe_id for probe_id, text in before.items()

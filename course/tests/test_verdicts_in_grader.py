@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from course import grade, probe
-from course.graded_tests import CheckFailed
+from course.graded_tests.base import CheckFailed
 from course.graded_tests.values import sequence
 from course.submission import find_submission, source_problem
 
@@ -35,6 +35,8 @@ EPISODE_IMPORTS = "from torch import nn\n"
 LYING_ARRAY_EQUAL = """
 
 import sys as _sys
+
+pytestmark = pytest.mark.slow  # grades submissions end to end
 
 _array_equal = np.array_equal
 
