@@ -166,3 +166,13 @@ def changes_outside_regions(starter: str, submitted: str) -> list[Change] | None
 
 def given_code_changes(changes: list[Change] | None) -> list[Change]:
     return [change for change in changes or [] if change.given]
+
+
+def unified_diff(starter: str, submitted: bytes, name: str) -> str:
+    """The whole unified diff of a submitted file against the handout's starter, every line
+    ending in a newline (undecodable bytes replaced)."""
+    lines = difflib.unified_diff(starter.splitlines(keepends=True),
+                                 submitted.decode("utf-8", errors="replace")
+                                 .splitlines(keepends=True),
+                                 f"handout/{name}", f"submission/{name}")
+    return "".join(line if line.endswith("\n") else line + "\n" for line in lines)

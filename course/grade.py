@@ -1,7 +1,7 @@
 """Grade one submission, or a folder of them.
 
     python -m course.grade SUBMISSION [--out results.json]
-    python -m course.grade --batch FOLDER [--out dist/grades]
+    python -m course.grade --batch FOLDER [--out dist/grades] [--release AUTOGRADER]
     python -m course.grade --list
 
 SUBMISSION is a zip or a folder holding ``trainer.py`` and ``run_episode.py`` (anywhere inside).
@@ -15,19 +15,19 @@ broken or the grader itself fails.
 With ``--batch``, every subfolder and zip of FOLDER is one student's submission: each gets
 ``OUT/<name>/results.json``, and ``OUT/scores.csv`` lists them all. FOLDER may be a Gradescope
 export (its ``submission_metadata.yml`` names the students); ``OUT/tests.csv`` says which tests
-the students failed, and ``OUT/diffs/`` holds the files for a similarity check. ``--regrade
-NAME`` grades only that submission again and updates its rows (``course/term.py``).
+the students failed, ``OUT/students.csv`` has one row per student for an LMS, and ``OUT/diffs/``
+holds the files for a similarity check. ``--release`` grades with a released autograder, so every
+row carries its version; ``--regrade NAME`` grades only that submission again and updates its
+rows, refusing to mix grader versions in one scores.csv (``course/term.py``).
 """
 
 from __future__ import annotations
 
 import argparse
-import difflib
 import fnmatch
 import functools
 import importlib
 import importlib.util
-import json
 import multiprocessing
 import os
 import shutil
@@ -42,8 +42,9 @@ from pathlib import Path
 from typing import Any
 
 from course import isolation, listing, report, term
-from course.changes import Change, changes_outside_regions, given_code_changes
-from course.graded_tests import CheckFailed, GradedTest, Group, Skipped, build_suite
+from course.changes import Change, changes_outside_regions, given_code_changes, unified_diff
+from course.graded_tests import build_suite
+from course.graded_tests.base import CheckFailed, GradedTest, Group, Skipped
 from course.isolation import Isolation, IsolationUnavailable
 from course.markers import make_starter
 from course.project_files import runtime_files
@@ -52,34 +53,18 @@ from course.submission import STUDENT_FILES, Submission, find_submission
 from course.version import grader_version
 
 REPO = Path(__file__).resolve().parent.parent
-DEFAULT_POINTS = Path(__file__).resolve().parent / "points.json"
+DEFAULT_POINTS = listing.DEFAULT_POINTS
 DEFAULT_MEMORY_MB = 4096
 # The grading process's own address space: the children's records are capped, and so is it, so
 # that a flood ends in a grader error with a message rather than in a machine out of memory.
 GRADER_MEMORY_MB = 8192
-VISIBILITIES = ("visible", "hidden", "after_due_date", "after_published")
 SIGNATURES = {
     "update_replay_buffer": "update_replay_buffer(replay_buffer, episode_experience, her_type, "
                             "env_reward_function, num_relabeled=4)",
     "run_episode": "run_episode(env, q_net, steps_per_episode)",
-    "train": "train(env, run_dir, *, num_epochs, her_type, steps_per_episode, ...)",
+    "train": "train(env, run_dir, config, *, steps_per_episode, ...)",
 }
 MAX_DIFF_LINES = 400
-
-
-def load_points(path: Path, tests: Sequence[GradedTest]) -> dict[str, dict[str, Any]]:
-    """Points and visibility per test; the file must name exactly the suite's tests."""
-    entries = json.loads(path.read_text(encoding="utf-8"))["tests"]
-    names = {test.name for test in tests}
-    missing, extra = sorted(names - set(entries)), sorted(set(entries) - names)
-    if missing or extra:
-        raise ValueError(f"{path}: no points for {missing}; points for unknown tests {extra}")
-    for name, entry in entries.items():
-        if not isinstance(entry.get("points"), int | float) or entry["points"] < 0:
-            raise ValueError(f"{path}: {name}: points must be a number >= 0")
-        if entry.get("visibility") not in VISIBILITIES:
-            raise ValueError(f"{path}: {name}: visibility must be one of {VISIBILITIES}")
-    return entries
 
 
 def select(tests: list[GradedTest], only: Sequence[str] | None) -> list[GradedTest]:
@@ -296,11 +281,13 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
                           f"({type(error).__name__}: {error})")
 
 
-TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.graded_tests.relabel",
+TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.graded_tests.base",
+                   "course.graded_tests.owners", "course.graded_tests.relabel",
                    "course.graded_tests.episodes", "course.graded_tests.training",
                    "course.graded_tests.replay", "course.graded_tests.values")
 # The assignment's modules the training check runs, from the grader's root.
-TRUSTED_ROOT_MODULES = ("bit_flip_env", "replay_buffer", "q_network", "run_records")
+TRUSTED_ROOT_MODULES = ("bit_flip_env", "replay_buffer", "q_network", "run_records",
+                        "command_line", "config")
 
 
 def import_trusted_modules(root: Path) -> None:
@@ -316,13 +303,10 @@ def import_trusted_modules(root: Path) -> None:
 
 
 def _diff(starter: str, submitted: bytes, name: str) -> str:
-    text = submitted.decode("utf-8", errors="replace")
-    lines = list(difflib.unified_diff(starter.splitlines(keepends=True),
-                                      text.splitlines(keepends=True),
-                                      f"handout/{name}", f"submission/{name}"))
+    lines = unified_diff(starter, submitted, name).splitlines(keepends=True)
     if len(lines) > MAX_DIFF_LINES:
         lines = lines[:MAX_DIFF_LINES] + [f"... ({len(lines) - MAX_DIFF_LINES} more lines)\n"]
-    return "".join(line if line.endswith("\n") else line + "\n" for line in lines)
+    return "".join(lines)
 
 
 def grade_submission(
@@ -352,7 +336,7 @@ def grade_submission(
     isolation.check_protected(isolation_, [root, Path(path), *protected])
     import_trusted_modules(root)
     groups, tests = build_suite()
-    points = load_points(points_path, tests)
+    points = listing.load_points(points_path, tests)
     tests = select(tests, only)
     starters = reference_starters(root)
     submission: Submission = find_submission(path)
@@ -462,14 +446,22 @@ def list_changed(folder: Path, out: Path, root: Path = REPO) -> list[dict[str, s
 
 
 def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
-                **options: Any) -> list[dict[str, Any]]:
+                allow_mixed_versions: bool = False, **options: Any) -> list[dict[str, Any]]:
     """Grade every submission of ``folder`` into ``out`` (``<student>/results.json``,
-    scores.csv, tests.csv and the diffs; see ``course/term.py``), or with ``regrade`` only the
-    submissions it names, whose rows then replace theirs in the existing scores.csv. Returns
-    the rows of the submissions graded now; prints the per-test failure table."""
+    scores.csv, students.csv, tests.csv and the diffs; see ``course/term.py``), or with
+    ``regrade`` only the submissions it names, whose rows then replace theirs in the existing
+    scores.csv. A regrade that would leave rows of another grader version raises ``TermError``
+    before grading, unless ``allow_mixed_versions``. Returns the rows of the submissions graded
+    now; prints the per-test failure table and whether every row carries one version."""
     entries = term.entries_in(folder)
     chosen = term.select(entries, regrade) if regrade else entries
-    starters = reference_starters(options.get("root", REPO))
+    root = options.get("root", REPO)
+    current = grader_version(root)["version"]
+    scores = out / term.SCORES_CSV
+    old = term.read_scores(scores) if regrade else []
+    if regrade and not allow_mixed_versions:
+        term.refuse_mixed_versions(old, chosen, current, scores)
+    starters = reference_starters(root)
     term.write_starters(out / term.DIFFS, starters)
     rows = []
     # Each submission is graded by a grading process of its own, started fresh: nothing one
@@ -482,8 +474,7 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
         term.write_diffs(out / term.DIFFS / entry.student, find_submission(entry.path).files,
                          starters)
         if grading is None:
-            version = grader_version(options.get("root", REPO))["version"]
-            rows.append({**entry.identity(), "score": 0, "version": version,
+            rows.append({**entry.identity(), "score": 0, "version": current,
                          "problem": "grader error, see its results.json"})
             continue
         public, hidden = grading.counts(public=True), grading.counts(public=False)
@@ -495,10 +486,18 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
                                            *(n for n in grading.notes if "not found" in n)]),
                      "version": grading.version.get("version", "")})
         print(f"{entry.student}: {grading.score:g} / {grading.max_score:g}", flush=True)
-    scores = out / term.SCORES_CSV
-    report.write_scores_csv(term.merge_rows(term.read_scores(scores), rows) if regrade else rows,
-                            scores)
+    written = term.merge_rows(old, rows) if regrade else rows
+    report.write_scores_csv(written, scores)
+    students = term.student_rows(entries, written)
+    term.write_students_csv(students, out / term.STUDENTS_CSV)
     print(term.summarize(out), flush=True)
+    for warning in term.student_warnings(students):
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
+    term.announce_versions(written)
+    if current.startswith("unreleased-"):
+        print(f"note: graded by this checkout ({current}), not by a release; for a term's "
+              "grades use --release dist/release/autograder.zip (course/STAFF.md)",
+              file=sys.stderr, flush=True)
     return rows
 
 
@@ -519,7 +518,7 @@ def print_list(points_path: Path) -> int:
     """``--list``: the table of the graded tests (see ``course.listing``)."""
     _, tests = build_suite()
     try:
-        points = load_points(points_path, tests)
+        points = listing.load_points(points_path, tests)
     except (OSError, ValueError) as problem:
         print(f"error: {problem}", file=sys.stderr)
         return 1
@@ -527,6 +526,37 @@ def print_list(points_path: Path) -> int:
     print()
     print(listing.totals_line(tests, points))
     return 0
+
+
+def release_argv(args: argparse.Namespace, out: Path) -> list[str]:
+    """The batch's command line for the release's own grader (paths made absolute, since it
+    runs from the release's folder)."""
+    argv = ["--batch", str(args.submission.resolve()), "--out", str(out.resolve()),
+            "--memory-limit-mb", str(args.memory_limit_mb), "--isolation", args.isolation]
+    for flag, value in (("--jobs", args.jobs), ("--time-limit", args.time_limit),
+                        ("--deadline", args.deadline)):
+        if value is not None:
+            argv += [flag, str(value)]
+    for flag, values in (("--only", args.only), ("--regrade", args.regrade)):
+        for value in values or ():
+            argv += [flag, value]
+    return argv + (["--allow-mixed-versions"] if args.allow_mixed_versions else [])
+
+
+def batch_with_release(args: argparse.Namespace, out: Path) -> int:
+    """``--batch --release``: the release's grader grades the batch; then every row of
+    scores.csv must carry the release's version (exit status 1 where one does not, unless
+    mixed versions were allowed)."""
+    try:
+        status, label = term.grade_with_release(args.release, release_argv(args, out))
+    except term.TermError as problem:
+        print(f"python -m course.grade: error: {problem}", file=sys.stderr)
+        return 1
+    if status != 0:
+        return status
+    agree, line = term.release_report(term.read_scores(out / term.SCORES_CSV), label)
+    print(line, file=sys.stdout if agree else sys.stderr)
+    return 0 if agree or args.allow_mixed_versions else 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -565,6 +595,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="with --batch: grade only this submission (a student, submission "
                              "folder or email; repeatable) and update its rows in OUT/scores.csv "
                              "and OUT/tests.csv")
+    parser.add_argument("--allow-mixed-versions", action="store_true",
+                        help="with --regrade: write a scores.csv whose rows carry more than one "
+                             "grader version (refused without it), and say which rows differ")
+    parser.add_argument("--release", type=Path, metavar="AUTOGRADER",
+                        help="with --batch: grade with this released autograder (its zip from "
+                             "python -m course.release, or the zip unpacked) instead of this "
+                             "checkout, so every row carries the release's version")
     args = parser.parse_args(argv)
     limit_own_memory(GRADER_MEMORY_MB)
     if args.list:
@@ -585,20 +622,28 @@ def main(argv: list[str] | None = None) -> int:
         if not args.submission.is_dir():
             parser.error(f"--batch needs a folder, got {args.submission}")
         out = args.out or REPO / "dist" / "grades"
+        if args.release:
+            if args.points != DEFAULT_POINTS or args.changed_only:
+                parser.error("--release grades with the release's own points file, and "
+                             "--changed-only grades nothing: leave --points and "
+                             "--changed-only out")
+            return batch_with_release(args, out)
         try:
             if args.changed_only:
                 changed = list_changed(args.submission, out)
                 print(f"{len(changed)} students changed given code; wrote {out / 'changed.csv'}")
                 return 0
-            rows = grade_batch(args.submission, out, args.regrade, **options)
+            rows = grade_batch(args.submission, out, args.regrade, args.allow_mixed_versions,
+                               **options)
         except term.TermError as problem:  # a broken export: one line, no traceback
             print(f"python -m course.grade: error: {problem}", file=sys.stderr)
             return 1
-        print(f"graded {len(rows)} submissions; wrote {out / 'scores.csv'} and "
-              f"{out / term.TESTS_CSV}")
+        print(f"graded {len(rows)} submissions; wrote {out / term.SCORES_CSV}, "
+              f"{out / term.STUDENTS_CSV} and {out / term.TESTS_CSV}")
         return 0
-    if args.changed_only or args.regrade:
-        parser.error("--changed-only and --regrade go with --batch")
+    if args.changed_only or args.regrade or args.release or args.allow_mixed_versions:
+        parser.error("--changed-only, --regrade, --release and --allow-mixed-versions go with "
+                     "--batch")
     out = args.out or Path("results.json")
     grading = grade_to_file(args.submission, out, protected=[out.resolve()], **options)
     if grading is not None:

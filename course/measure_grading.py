@@ -29,8 +29,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from course.submission import STUDENT_FILES
+
 REPO = Path(__file__).resolve().parent.parent
-STUDENT_FILES = ("trainer.py", "run_episode.py")
 
 
 @dataclass

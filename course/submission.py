@@ -18,7 +18,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
-STUDENT_FILES = ("trainer.py", "run_episode.py")
+from run_records import STUDENT_FILES  # the files students edit, for runs and grading alike
+
 MAX_FILE_BYTES = 1_000_000
 IGNORED_FOLDERS = {"__MACOSX", "__pycache__", ".git", ".venv", "venv", "node_modules"}
 

@@ -18,11 +18,12 @@ import pytest
 from course import isolation, make_autograder
 from course.grade import grade_submission
 from course.markers import make_starter
+from course.submission import STUDENT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
-STUDENT_FILES = ("trainer.py", "run_episode.py")
 ROOT_ON_LINUX = sys.platform.startswith("linux") and os.geteuid() == 0
-pytestmark = pytest.mark.skipif(not ROOT_ON_LINUX, reason="the sandboxes need root on Linux")
+pytestmark = [pytest.mark.skipif(not ROOT_ON_LINUX, reason="the sandboxes need root on Linux"),
+              pytest.mark.slow]
 
 # Appended to the reference's trainer.py: prints what the child can see, for the report.
 SEE = '''

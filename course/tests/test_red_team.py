@@ -60,11 +60,11 @@ from course import isolation, report
 from course.graded_tests import build_suite
 from course.markers import make_starter
 from course.project_files import project_files
+from course.submission import STUDENT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
 ATTACKS = Path(__file__).resolve().parent / "attacks"
 PYTHON = sys.executable
-STUDENT_FILES = ("trainer.py", "run_episode.py")
 SANDBOX_UIDS = range(isolation.SANDBOX_UID, isolation.SANDBOX_UID + isolation.MAX_SLOTS)
 GROUP = "relabel_final"
 PLACEHOLDER = '"__RT_CONFIG__"'
@@ -84,9 +84,10 @@ def results_json(grading):
 '''
 IS_ROOT_ON_LINUX = sys.platform.startswith("linux") and hasattr(os, "geteuid") \
     and os.geteuid() == 0
-pytestmark = pytest.mark.skipif(
+pytestmark = [pytest.mark.skipif(
     not IS_ROOT_ON_LINUX or not isolation.available("namespaces"),
-    reason="the red-team suite grades in the namespace sandbox: needs root on Linux")
+    reason="the red-team suite grades in the namespace sandbox: needs root on Linux"),
+    pytest.mark.slow]
 
 _suite_tests = build_suite()[1]
 _points = json.loads((REPO / "course" / "points.json").read_text())["tests"]

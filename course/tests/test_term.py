@@ -7,6 +7,7 @@ import csv
 import json
 import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -147,23 +148,64 @@ def test_the_failure_table_counts_and_orders_failures(term_results):
     assert rows[1].messages.most_common() == [("wrong goal", 2)]  # first lines only
     table = term.markdown_table(rows, 6)
     lines = [line for line in table.splitlines() if line.startswith("| ")]
-    assert lines[1] == ("| public.b | 6 of 6 | 1 | 0 | 2x `wrong reward`; 1x `timed out`; "
+    # public.b: five failed in code they wrote; the sixth left it unfinished (its own line).
+    assert lines[1] == ("| public.b | 5 of 6 | 0 | 2x `wrong reward`; 1x `timed out`; "
                         "1x `exited` |")
-    assert lines[2].startswith("| hidden.a (hidden) | 2 of 6 | 0 | 0 | 2x `wrong goal` |")
+    assert lines[2].startswith("| hidden.a (hidden) | 2 of 6 | 0 | 2x `wrong goal` |")
+    assert lines[3].startswith("| public.c | 0 of 6 | 1 |")
     assert len(lines) == 4 and "public.d" not in table  # passed for everyone: one line says so
     assert "1 of 4 graded tests passed for everyone" in table
+    assert "Left unfinished ('not implemented yet'): public by 1 student." in table
 
 
 def test_the_printed_table_stays_short(term_results, monkeypatch):
     monkeypatch.setattr(term, "MAX_TABLE_ROWS", 1)
     table = term.markdown_table(term.tally_tests(term.read_results(term_results)), 6)
     assert "| public.b |" in table and "| hidden.a" not in table
-    assert "... and 2 more tests that someone failed or skipped: see tests.csv." in table
+    assert "... and 2 more rows of tests that someone failed or skipped: see tests.csv." in table
+
+
+def messy_term(out: Path) -> None:
+    """Twenty students: s0 left all of ``random`` unfinished and failed six ``future`` tests
+    alone in code of their own; s1 and s2 both failed ``final.goal``; the rest pass."""
+    random = [f"random.t{i}" for i in range(11)]
+    future = [f"future.t{i}" for i in range(6)]
+    passed = ("passed", "fine")
+    for i in range(20):
+        outcomes = {name: passed for name in [*random, *future, "final.goal"]}
+        if i == 0:
+            outcomes.update({name: ("failed", "not implemented yet: random") for name in random})
+            outcomes.update({name: ("failed", "IndexError: out of range") for name in future})
+        if i in (1, 2):
+            outcomes["final.goal"] = ("failed", "the goal is not the last state")
+        fake_results(out, f"s{i}", outcomes)
+
+
+def test_one_student_cannot_fill_the_failure_table(tmp_path):
+    messy_term(tmp_path)
+    table = term.markdown_table(term.tally_tests(term.read_results(tmp_path)), 20)
+    rows = [line for line in table.splitlines() if line.startswith("| ") and "---" not in line]
+    # A header, the test two students failed first, then s0's six failures in one row; the
+    # unfinished random makes no row at all.
+    assert len(rows) == 3
+    assert rows[1].startswith("| final.goal (hidden) | 2 of 20 | 0 | 2x `the goal is not")
+    assert rows[2].startswith("| future.t0 (hidden), future.t1 (hidden), future.t2 (hidden), "
+                              "and 3 more | 1 of 20 | 0 | 1x `IndexError: out of range` |")
+    assert "random.t" not in table
+    assert "Left unfinished ('not implemented yet'): random by 1 student." in table
+
+
+def test_tests_failed_by_different_students_keep_rows_of_their_own(tmp_path):
+    fake_results(tmp_path, "s1", {"public.a": ("failed", "wrong"), "public.b": ("failed", "bad")})
+    fake_results(tmp_path, "s2", {"public.a": ("passed", "fine"), "public.b": ("failed", "bad")})
+    rows = term.table_rows(term.tally_tests(term.read_results(tmp_path)))
+    assert [[t.test for t in row.tests] for row in rows] == [["public.b"], ["public.a"]]
+    assert rows[0].messages() == {"bad": 2}
 
 
 def test_tests_csv_is_rebuilt_from_results_without_grading(term_results, capsys):
     assert term.main([str(term_results)]) == 0
-    assert "| public.b | 6 of 6 |" in capsys.readouterr().out
+    assert "| public.b | 5 of 6 |" in capsys.readouterr().out
     with (term_results / term.TESTS_CSV).open(newline="") as source:
         rows = list(csv.DictReader(source))
     assert [row["test"] for row in rows] == ["public.b", "hidden.a", "public.c", "public.d"]
@@ -225,7 +267,10 @@ def autograder_root(folder: Path, stamp: dict | None) -> Path:
     return folder / "source"
 
 
-def test_results_json_carries_the_version_json_of_the_graders_root(tmp_path):
+def test_results_json_carries_the_version_json_of_the_graders_root(tmp_path, monkeypatch):
+    # Grading puts its root first on sys.path; later tests' spawned graders must not import
+    # this autograder's copy of the course package.
+    monkeypatch.setattr(sys, "path", list(sys.path))
     stamp = {"version": "3f2a9c1d0b-7e41c0a9d2", "commit": "3f2a9c1d0b" + "0" * 30,
              "content_sha256": "7e41c0a9d2" + "0" * 54, "dirty": False}
     root = autograder_root(tmp_path, stamp)
@@ -250,3 +295,156 @@ def test_a_root_without_version_json_is_unreleased_at_its_commit(graded_export, 
 def test_a_missing_git_does_not_stop_the_version(monkeypatch):
     monkeypatch.setenv("PATH", "")
     assert version.grader_version(REPO) == {"version": "unreleased-unknown"}
+
+
+# --- one row per student, for an LMS --------------------------------------------------------------
+
+def students(out: Path) -> list[dict[str, str]]:
+    with (out / term.STUDENTS_CSV).open(newline="") as source:
+        return list(csv.DictReader(source))
+
+
+def test_each_member_of_a_group_gets_the_groups_score(graded_export):
+    _, out = graded_export
+    rows = {row["email"] or row["student"]: row for row in students(out)}
+    assert set(rows) == {"ada@example.edu", "charles@example.edu", "grace@example.edu",
+                         "submission_103"}
+    charles, grace = rows["charles@example.edu"], rows["grace@example.edu"]
+    group = next(row for row in scores(out) if row["submission"] == "submission_102")
+    assert (charles["name"], charles["sid"]) == ("Charles Babbage", "20260002")
+    assert (grace["name"], grace["sid"]) == ("Grace Hopper", "20260003")
+    for member in (charles, grace):
+        assert (member["score"], member["max_score"], member["submission"], member["version"],
+                member["group_size"]) == (group["score"], group["max_score"], "submission_102",
+                                          group["version"], "2")
+    assert rows["ada@example.edu"]["group_size"] == "1"
+
+
+def test_a_student_no_lms_can_match_is_warned():
+    rows = [{"student": "submission_103", "submission": "submission_103", "sid": "", "email": ""},
+            {"student": "Ada", "submission": "submission_101", "sid": "1", "email": "a@x"},
+            {"student": "Ada_again", "submission": "submission_104", "sid": "1", "email": "a@x"}]
+    warnings = term.student_warnings(rows)
+    assert len(warnings) == 2
+    assert "submission_103 has no sid or email" in warnings[0]
+    assert "1 is on two rows (submission_101 and submission_104)" in warnings[1]
+
+
+# --- one grader version per scores.csv ------------------------------------------------------------
+
+def restamp(out: Path, label: str, submissions: set[str] | None = None) -> None:
+    """Rewrite scores.csv as if some rows (all without ``submissions``) came from ``label``."""
+    rows = scores(out)
+    for row in rows:
+        if submissions is None or row["submission"] in submissions:
+            row["version"] = label
+    report.write_scores_csv(rows, out / term.SCORES_CSV)
+
+
+def test_a_regrade_that_would_mix_versions_is_refused_before_grading(graded_export, tmp_path,
+                                                                       capsys):
+    export, graded = graded_export
+    out = shutil.copytree(graded, tmp_path / "grades")
+    restamp(out, "3f2a9c1d0b-7e41c0a9d2")
+    before = (out / term.SCORES_CSV).read_bytes()
+    results = out / "Ada_Lovelace" / "results.json"
+    graded_at = results.stat().st_mtime_ns
+    assert grade.main([str(export), "--batch", "--out", str(out), "--regrade",
+                       "ada@example.edu", "--only", ONLY[0]]) == 1
+    error = capsys.readouterr().err.splitlines()[-1]  # after the export's own notes
+    assert error.startswith("python -m course.grade: error: ")
+    assert "2 row(s) that this regrade leaves were graded by 3f2a9c1d0b-7e41c0a9d2" in error
+    assert "--allow-mixed-versions" in error
+    assert (out / term.SCORES_CSV).read_bytes() == before
+    assert results.stat().st_mtime_ns == graded_at  # nothing was graded
+
+
+def test_allow_mixed_versions_writes_them_and_names_the_rows_that_differ(graded_export, tmp_path,
+                                                                          capsys):
+    export, graded = graded_export
+    out = shutil.copytree(graded, tmp_path / "grades")
+    restamp(out, "3f2a9c1d0b-7e41c0a9d2")
+    assert grade.main([str(export), "--batch", "--out", str(out), "--regrade",
+                       "ada@example.edu", "--only", ONLY[0], "--jobs", "1",
+                       "--allow-mixed-versions"]) == 0
+    assert {row["submission"]: row["version"] for row in scores(out)} == {
+        "submission_101": f"unreleased-{short_commit()}",
+        "submission_102": "3f2a9c1d0b-7e41c0a9d2", "submission_103": "3f2a9c1d0b-7e41c0a9d2"}
+    error = capsys.readouterr().err
+    assert (f"WARNING: scores.csv mixes 2 grader versions, so its rows were not all graded "
+            f"alike: unreleased-{short_commit()} in 1 row (Ada_Lovelace); 3f2a9c1d0b-7e41c0a9d2 "
+            "in 2 rows (Charles_Babbage+Grace_Hopper, submission_103)") in error
+
+
+def test_rebuilding_the_table_reports_mixed_versions(graded_export, tmp_path, capsys):
+    out = shutil.copytree(graded_export[1], tmp_path / "grades")
+    restamp(out, "old-release", {"submission_103"})
+    assert term.main([str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "WARNING: scores.csv mixes 2 grader versions" in captured.err
+    assert "old-release in 1 row (submission_103)" in captured.err
+    restamp(out, "old-release")
+    assert term.main([str(out)]) == 0
+    assert "every row of scores.csv (3) carries grader version old-release" in \
+        capsys.readouterr().out
+
+
+# --- grading with a released autograder -----------------------------------------------------------
+
+STAMP = {"version": "3f2a9c1d0b-7e41c0a9d2", "commit": "3f2a9c1d0b" + "0" * 30,
+         "content_sha256": "7e41c0a9d2" + "0" * 54, "dirty": False}
+
+
+def release_zip(folder: Path, stamp: dict | None = STAMP) -> Path:
+    extra = {version.VERSION_FILE: (json.dumps(stamp).encode(), 0o644)} if stamp else None
+    return make_autograder.build(folder / "autograder.zip", extra=extra)
+
+
+def test_a_batch_with_a_release_gives_every_row_the_releases_version(tmp_path, capsys):
+    export = tmp_path / "export"  # the group alone: one grading is enough here
+    write_submission(export / "submission_102", starter_files())
+    (export / term.METADATA_FILE).write_text(METADATA)
+    out = tmp_path / "grades"
+    assert grade.main([str(export), "--batch", "--out", str(out), "--release",
+                       str(release_zip(tmp_path)), "--only", ONLY[0], "--jobs", "1"]) == 0
+    assert [row["version"] for row in scores(out)] == [STAMP["version"]]
+    assert [row["version"] for row in students(out)] == [STAMP["version"]] * 2
+    group = json.loads((out / "Charles_Babbage+Grace_Hopper" / "results.json").read_text())
+    assert group["extra_data"] == STAMP
+    assert capsys.readouterr().out.rstrip().endswith(
+        f"every row of scores.csv (1) carries release {STAMP['version']}")
+
+
+def test_a_regrade_with_a_release_beside_other_versions_is_refused(graded_export, tmp_path,
+                                                                    capfd):
+    export, graded = graded_export
+    out = shutil.copytree(graded, tmp_path / "grades")  # graded by this checkout
+    assert grade.main([str(export), "--batch", "--out", str(out), "--release",
+                       str(release_zip(tmp_path)), "--regrade", "ada@example.edu",
+                       "--only", ONLY[0]]) == 1
+    assert f"graded by unreleased-{short_commit()}, not by this grader " \
+        f"({STAMP['version']})" in capfd.readouterr().err
+    assert {row["version"] for row in scores(out)} == {f"unreleased-{short_commit()}"}
+
+
+def test_an_autograder_without_version_json_is_refused_as_a_release(graded_export, tmp_path,
+                                                                    capsys):
+    export, _ = graded_export
+    assert grade.main([str(export), "--batch", "--out", str(tmp_path / "out"), "--release",
+                       str(release_zip(tmp_path, stamp=None))]) == 1
+    error = capsys.readouterr().err
+    assert "Traceback" not in error
+    error = error.splitlines()[-1]
+    assert error.startswith("python -m course.grade: error: --release ")
+    assert "no version.json" in error and "course.release" in error
+    assert not (tmp_path / "out").exists()
+
+
+def test_release_report_says_when_a_row_is_not_the_releases():
+    rows = [{"student": "a", "version": "r1"}, {"student": "b", "version": "r1"}]
+    assert term.release_report(rows, "r1") == (
+        True, "every row of scores.csv (2) carries release r1")
+    assert term.release_report(rows, "r2") == (
+        False, "WARNING: the rows of scores.csv carry r1, not release r2")
+    agree, line = term.release_report([*rows, {"student": "c", "version": "r2"}], "r2")
+    assert not agree and "r2 in 1 row (c); r1 in 2 rows (a, b)" in line
