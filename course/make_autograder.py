@@ -4,15 +4,17 @@
 
 Gradescope unpacks the zip into /autograder/source, runs ``setup.sh`` once to build the image and
 ``run_autograder`` for every submission. The zip holds those two scripts at its root, the grader
-(``course/``: the graded tests, hidden ones included, and the points file) and the assignment's
-files the student code imports. ``trainer.py`` and ``run_episode.py`` go in as the handout's
-starters, not as the solution: the grader needs them only for the diff and for a missing file,
-so the solution never sits on the machine that runs the students' code.
+(of ``course/`` only the modules grading runs, the hidden tests among them, and the points file;
+the staff's scripts, pages and tests stay out) and the assignment's files the student code
+imports. ``trainer.py`` and ``run_episode.py`` go in as the handout's starters, not as the
+solution: the grader needs them only for the diff and for a missing file, so the solution never
+sits on the machine that runs the students' code.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 from pathlib import Path
 
@@ -24,6 +26,57 @@ from course.submission import STUDENT_FILES
 REPO = Path(__file__).resolve().parent.parent
 COURSE = Path(__file__).resolve().parent
 SCRIPTS = ("setup.sh", "run_autograder")
+# What grading runs: run_autograder and setup.sh run ``python -m course.grade``, and the grader
+# starts two files by path, not by import: the child's first program (isolation.py's LAUNCHER)
+# and the probe it copies into the child's view (sandbox.py's PROBE_SCRIPT).
+GRADING_ENTRY_POINTS = ("course.grade", "course.launcher", "course.probe")
+# The data grading reads from course/ (grade.py's DEFAULT_POINTS).
+GRADING_DATA = ("course/points.json",)
+
+
+def _module_path(module: str, root: Path) -> Path | None:
+    """The file of a module of ``root``'s packages (``course.x`` -> course/x.py), or None."""
+    base = root.joinpath(*module.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _imported_modules(path: Path, module: str) -> set[str]:
+    """Every module name ``path`` (the module ``module``) imports, at any depth of its code
+    (imports inside functions count: they run when grading calls them)."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{parent}.{base}" if base else parent
+            found.add(base)
+            # ``from course import report`` imports the module course.report.
+            found.update(f"{base}.{alias.name}" for alias in node.names)
+    return found
+
+
+def grading_modules(root: Path = REPO) -> list[str]:
+    """Relative paths of the Python files grading runs: the entry points, every module of
+    ``course`` they import at any depth, and the packages (``__init__.py``) that hold them."""
+    seen: dict[str, Path] = {}
+    pending = list(GRADING_ENTRY_POINTS)
+    while pending:
+        module = pending.pop()
+        path = _module_path(module, root)
+        if module in seen or path is None or module.split(".")[0] != "course":
+            continue
+        seen[module] = path
+        parts = module.split(".")
+        pending.extend(".".join(parts[:end]) for end in range(1, len(parts)))
+        pending.extend(_imported_modules(path, module))
+    return sorted(path.relative_to(root).as_posix() for path in seen.values())
 
 
 def autograder_files(root: Path = REPO) -> dict[str, tuple[bytes, int]]:
@@ -34,14 +87,10 @@ def autograder_files(root: Path = REPO) -> dict[str, tuple[bytes, int]]:
         if name in STUDENT_FILES:
             data = make_starter(data.decode("utf-8"), name).encode("utf-8")
         files[name] = (data, 0o644)
-    for path in sorted(COURSE.rglob("*")):
-        relative = path.relative_to(COURSE)
-        # Staff pages stay out: student code runs in the grader's container and could read
-        # the rubric's answers to the written questions.
-        # The tooling's tests are staff material too, and grading never runs them.
-        if path.is_file() and "__pycache__" not in relative.parts and path.suffix != ".pyc" \
-                and relative.parts[0] not in ("autograder", "tests") and path.suffix != ".md":
-            files[f"course/{relative.as_posix()}"] = (path.read_bytes(), 0o644)
+    # Only what grading runs: staff pages (the rubric's answers), the tooling's tests and the
+    # staff's scripts stay off the machine that runs the students' code.
+    for name in (*grading_modules(), *GRADING_DATA):
+        files[name] = ((REPO / name).read_bytes(), 0o644)
     for script in SCRIPTS:
         files[script] = ((COURSE / "autograder" / script).read_bytes(), 0o755)
     return files

@@ -23,6 +23,8 @@ STAFF_SCRIPTS = ("release.py", "make_handout.py", "make_autograder.py", "check_a
 AUDITED_PYTHON = '''\
 import atexit, os, runpy, sys
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 seen = set()
 
 
