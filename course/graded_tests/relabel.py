@@ -266,14 +266,15 @@ def require_copies(stored: list[Stored], args: dict[str, Any]) -> None:
                               "copy (a copy whose goal differs from the episode's goal)")
 
 
-def check_attempted(stored: list[Stored], args: dict[str, Any]) -> None:
-    """A strategy that stores no relabeled copy at all has nothing of its own to judge: every
-    test of that strategy fails, so a branch left empty loses all of the strategy's points
-    (its slips are charged once, by the tests that own them)."""
-    if not any(not item.original for item in stored):
-        raise CheckFailed(f"her_type '{args['her_type']}' stored no relabeled copy of any "
-                          f"transition of this {len(args['actions'])}-step episode: nothing of "
-                          f"'{args['her_type']}' to judge")
+def check_attempted(args: dict[str, Any], data: dict[str, Any]) -> None:
+    """A strategy that stores nothing beyond the originals has nothing of its own to judge:
+    every test of that strategy fails, so a branch left empty loses all of the strategy's
+    points (its slips are charged once, by the tests that own them)."""
+    num_steps = len(args["actions"])
+    if data["adds_made"] <= num_steps:
+        raise CheckFailed(f"her_type '{args['her_type']}' made {data['adds_made']} "
+                          f"replay_buffer.add calls for an episode of {num_steps} steps, no more "
+                          f"than the originals: nothing of '{args['her_type']}' to judge")
 
 
 def check_goals(stored: list[Stored], args: dict[str, Any]) -> None:
@@ -351,13 +352,19 @@ def check_coverage(stored: list[Stored], args: dict[str, Any]) -> None:
                     f"(uniform over {allowed.start}..{allowed.stop - 1}); got {{{seen}}}")
 
 
+# Rules judged on the child's record as it came: no add needs to make sense for them.
+RECORD_ASPECTS = {
+    "attempted": check_attempted,
+    "unchanged": lambda args, data: check_unchanged(data),
+}
+# Rules judged on the parsed adds; "well_formed" is that every add parses (a transition of the
+# episode, one goal in both observations), which the copies test owns.
 ASPECTS = {
-    "attempted": lambda stored, args, data: check_attempted(stored, args),
+    "well_formed": lambda stored, args, data: None,
     "copies": lambda stored, args, data: check_copies(stored, args),
     "goal": lambda stored, args, data: check_goals(stored, args),
     "reward": lambda stored, args, data: check_rewards(stored, args),
     "originals": lambda stored, args, data: check_originals(stored, args),
-    "unchanged": lambda stored, args, data: check_unchanged(data),
     "coverage": lambda stored, args, data: check_coverage(stored, args),
 }
 
@@ -365,7 +372,11 @@ ASPECTS = {
 def judge(probes: Sequence[Probe], aspect: str, data: dict[str, Any]) -> None:
     """Raises CheckFailed if ``aspect`` does not hold for every probe's stored transitions."""
     for probe in probes:
-        ASPECTS[aspect](parse(data[probe.id], probe.args), probe.args, data[probe.id])
+        record = data[probe.id]
+        if aspect in RECORD_ASPECTS:
+            RECORD_ASPECTS[aspect](probe.args, record)
+        else:
+            ASPECTS[aspect](parse(record, probe.args), probe.args, record)
 
 
 def make_check(probes: dict[str, Probe], aspects: tuple[str, ...],
@@ -373,7 +384,7 @@ def make_check(probes: dict[str, Probe], aspects: tuple[str, ...],
     """A check that parses each probe's adds and tests the given aspects on all of them."""
 
     def done(data: dict[str, Any]) -> str:
-        adds = sum(len(parse(data[probe_id], probe.args)) for probe_id, probe in probes.items())
+        adds = sum(len(data[probe_id]["adds"]) for probe_id in probes)
         return f"{len(probes)} episode(s), {adds} stored transitions checked"
 
     return owned_check(judge, list(probes.values()), aspects, owners or {}, done)
@@ -423,6 +434,7 @@ def _strategy(her_type: str) -> tuple[Group, list[GradedTest]]:
     owners = {
         "unchanged": (Owner(f"{her_type}.episode_unchanged", (basic, seven)),),
         "copies": (Owner(f"{her_type}.copies", (basic, seven)),),
+        "well_formed": (Owner(f"{her_type}.copies", (basic, seven)),),
         "goal": (Owner(f"{her_type}.goal", (basic,)),),
         "reward": (Owner(f"{her_type}.reward", (basic, seven)),),
         "originals": (Owner(f"{her_type}.originals", (basic, seven)),),
@@ -489,8 +501,11 @@ def _strategy_tests(her_type: str, basic: Probe, seven: Probe, one: Probe,
     tests.append(("sawyer_reward", f"her_type '{her_type}' on a Sawyer reach episode: relabeled "
                   "rewards come from the Sawyer env's compute_reward" + also, [envs["sawyer"]],
                   ("unchanged", "reward")))
-    # No test of a strategy passes if the strategy relabeled nothing (check_attempted).
-    return [(name, description, chosen, ("attempted", *aspects))
+    # No test of a strategy passes if the strategy added nothing (check_attempted); every test
+    # that reads the adds first needs them to parse ("well_formed", the copies test's rule).
+    return [(name, description, chosen,
+             ("attempted", "unchanged", *(("well_formed",) if len(aspects) > 1 else ()),
+              *aspects[1:]))
             for name, description, chosen, aspects in tests]
 
 
