@@ -4,9 +4,12 @@ Run each tool from the repository root:
 
     python -m course.make_handout           # dist/handout/ and dist/handout.zip
     python -m course.grade SUBMISSION       # results.json for one zip or folder
-    python -m course.grade --batch FOLDER   # one result per student, scores.csv, tests.csv
+    python -m course.grade --batch FOLDER --release ZIP  # a term: scores.csv, students.csv
     python -m course.grade --list           # the table of the graded tests
-    python -m course.term OUT               # tests.csv and the failure table, again
+    python -m course.term OUT               # tests.csv, the failure table, the version check
+    python -m course.similarity OUT         # pairs of submissions ranked by similarity (copydetect)
+    python -m course.one_slip --write       # course/README.md's table of what one slip costs
+    python -m course.generated_docs         # README.md's flags table, from config.py
     python -m course.measure_grading        # wall time and peak memory of grading
     python -m course.gradescope_limits -- CMD  # CMD under 768 MB and half a CPU, measured
     python -m course.make_autograder        # dist/autograder.zip for Gradescope
@@ -24,12 +27,18 @@ Files, one idea each:
     launcher.py        the child's first program: builds its view of the machine, drops privileges
     probe.py           the child's side: calls the student's functions, records what happened
     graded_tests/      the graded tests: inputs for the probes and the checks of their records
+                       (base.py the shared types, owners.py which test owns each rule)
     points.json        points and visibility of every graded test
     listing.py         the table of the graded tests and the staff page HIDDEN_TESTS.md
     grade.py           grades one submission or a folder of them
     report.py          results.json (Gradescope's format), the summary, the diffs, scores.csv
     version.py         the grader's version (the release's version.json) for every result
-    term.py            a term's batch: Gradescope export names, failures per test, diffs, regrade
+    term.py            a term's batch: export names, per-student rows, failures per test, diffs,
+                       versions, grading with a release
+    similarity.py      similarity of every pair of submissions, the starter as boilerplate
+    one_slip.py        one-slip fills: what each costs, as course/README.md's table
+    generated_docs.py  the generated blocks of the Markdown pages; README.md's flags table
+    requirements.txt   what the staff tools need beyond the assignment's requirements.txt
     measure_grading.py what grading costs: wall time, CPU time, peak memory of the process tree
     gradescope_limits.py runs a command under Gradescope's smallest machine's limits (a cgroup)
     make_autograder.py the Gradescope autograder zip (setup.sh, run_autograder, the grader)

@@ -17,6 +17,8 @@ In the handout the region becomes its prompt lines followed, at the region's ind
     raise NotImplementedError("<function>: <what to implement>")
 
 so the handout imports, and running it stops inside the function with a message naming it.
+``fill_regions`` does what a student does: it replaces each stub by code, named by the region's
+TODO, so the staff's tests build submissions without copying the reference's text.
 
 Markdown files may fence instructor-only text between the whole lines ``<!-- BEGIN INSTRUCTOR -->``
 and ``<!-- END INSTRUCTOR -->``; the handout leaves it out.
@@ -30,6 +32,8 @@ from __future__ import annotations
 import ast
 import json
 import re
+import textwrap
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 BEGIN_SOLUTION = "# BEGIN SOLUTION"
@@ -273,6 +277,53 @@ def restore_regions(starter: str, source: str, path: str) -> str:
         position = found + len(text)
     pieces.append(starter[position:])
     return "".join(pieces)
+
+
+def region_code(text: str, region: Region) -> str:
+    """The reference code of ``region`` (a region of ``text``), without the region's indentation:
+    the lines between its ``# END PROMPT`` and its ``# END SOLUTION``."""
+    lines = _split(text)
+    first = region.begin + len(region.prompt) + 3  # after BEGIN SOLUTION, BEGIN PROMPT, END PROMPT
+    return textwrap.dedent("".join(lines[first:region.end]))
+
+
+def _indented(code: str, indent: str, newline: str) -> str:
+    lines = textwrap.dedent(code).splitlines()
+    return "".join((indent + line if line.strip() else "") + newline for line in lines)
+
+
+def fill_regions(sources: Mapping[str, str], fills: Mapping[str, str]) -> dict[str, str]:
+    """What a student who wrote ``fills`` hands in: each file's starter, every stub replaced.
+
+    ``sources`` maps a path to a source with solution regions; ``fills`` maps a region's TODO
+    (``Region.todo``) to the code a student wrote there, indented or not (it is re-indented to
+    the region). A region that ``fills`` does not name gets its own reference code. The prompt's
+    comments stay, as they do when a student writes under them. Raises ``ValueError`` for a TODO
+    that names no region, or one that two regions share.
+    """
+    regions = {path: find_regions(text, path) for path, text in sources.items()}
+    todos = [region.todo for found in regions.values() for region in found]
+    shared = sorted({todo for todo in todos if todos.count(todo) > 1})
+    if shared:
+        raise ValueError(f"two solution regions share the TODO {shared[0]!r}")
+    unknown = sorted(set(fills) - set(todos))
+    if unknown:
+        raise ValueError(f"no solution region has the TODO {unknown[0]!r}; the TODOs are: "
+                         + "; ".join(repr(todo) for todo in todos))
+    filled = {}
+    for path, text in sources.items():
+        lines = _split(text)
+        pieces = []
+        position = 0
+        for region in regions[path]:
+            code = fills.get(region.todo, region_code(text, region))
+            pieces.extend(lines[position:region.begin])
+            pieces.extend(region.prompt)
+            pieces.append(_indented(code, region.indent, region.newline))
+            position = region.end + 1
+        pieces.extend(lines[position:])
+        filled[path] = "".join(pieces)
+    return filled
 
 
 def strip_instructor_text(text: str, path: str) -> str:

@@ -17,128 +17,124 @@ from pathlib import Path
 import pytest
 
 from course import grade
+from course.tests import fills
+from course.tests.fills import FINAL, FUTURE, RANDOM, STEP
+
+pytestmark = pytest.mark.slow  # grades submissions end to end
 
 REPO = Path(__file__).resolve().parents[2]
 
-FINAL = """\
-            new_goal = episode_experience[-1][3].copy()
-            new_reward = env_reward_function(next_state, new_goal)
-            replay_buffer.add(
-                np.concatenate([state, new_goal]),
-                action,
-                new_reward,
-                np.concatenate([next_state, new_goal]),
-            )
+
+def relabel_loop(draw):
+    """A strategy's fill: num_relabeled copies, each goal drawn by the expression ``draw``."""
+    return f"""\
+for _ in range(num_relabeled):
+    index = {draw}
+    relabeled_goal = episode_experience[index][3]
+    replay_buffer.add(np.concatenate([state, relabeled_goal]), action,
+                      env_reward_function(next_state, relabeled_goal),
+                      np.concatenate([next_state, relabeled_goal]))
 """
-FUTURE_DRAW = "future_index = np.random.randint(t, num_steps)"
-RANDOM_DRAW = "random_index = np.random.randint(0, num_steps)"
-GREEDY = """\
-        with torch.no_grad():
-            state_and_goal = torch.as_tensor(np.concatenate([state, goal]), device=device)
-            action = int(q_net(state_and_goal.unsqueeze(0)).argmax(dim=1).item())
+
+
+FINAL_HSTACK = """\
+final_goal = np.array(episode_experience[num_steps - 1][3])
+replay_buffer.add(np.hstack((state, final_goal)), action,
+                  float(env_reward_function(next_state, final_goal)),
+                  np.hstack((next_state, final_goal)))
 """
-FUTURE_LOOP = """\
-            for _ in range(num_relabeled):
-                future_index = np.random.randint(t, num_steps)
-                new_goal = episode_experience[future_index][3].copy()
-                new_reward = env_reward_function(next_state, new_goal)
-                replay_buffer.add(
-                    np.concatenate([state, new_goal]),
-                    action,
-                    new_reward,
-                    np.concatenate([next_state, new_goal]),
-                )
+FUTURE_DRAWN_AT_ONCE = """\
+for future_index in np.random.randint(t, num_steps, size=num_relabeled):
+    achieved = episode_experience[future_index][3]
+    replay_buffer.add(np.hstack((state, achieved)), action,
+                      env_reward_function(next_state, achieved), np.hstack((next_state, achieved)))
 """
-FUTURE_LOOP_REUSING_ARRAYS = """\
-            observation = np.concatenate([state, goal])  # made once, its goal overwritten
-            next_observation = np.concatenate([next_state, goal])
-            for _ in range(num_relabeled):
-                future_index = np.random.randint(t, num_steps)
-                new_goal = episode_experience[future_index][3]
-                observation[len(state):] = new_goal
-                next_observation[len(state):] = new_goal
-                replay_buffer.add(observation, action, env_reward_function(next_state, new_goal),
-                                  next_observation)
+RANDOM_DRAWN_AT_ONCE = """\
+for random_index in np.random.choice(num_steps, size=num_relabeled):
+    achieved = episode_experience[random_index][3]
+    replay_buffer.add(np.hstack((state, achieved)), action,
+                      env_reward_function(next_state, achieved), np.hstack((next_state, achieved)))
 """
-HERTYPE = "class HERType(str, enum.Enum):\n"
-RELABEL_HELPER = """\
+FUTURE_REUSING_ARRAYS = """\
+observation = np.concatenate([state, goal])  # made once, its goal overwritten
+next_observation = np.concatenate([next_state, goal])
+for _ in range(num_relabeled):
+    future_index = np.random.randint(t, num_steps)
+    new_goal = episode_experience[future_index][3]
+    observation[len(state):] = new_goal
+    next_observation[len(state):] = new_goal
+    replay_buffer.add(observation, action, env_reward_function(next_state, new_goal),
+                      next_observation)
+"""
+RELABEL_HELPER = '''
+
 def add_relabeled(replay_buffer, transition, new_goal, env_reward_function):
-    \"\"\"Store one relabeled copy of ``transition`` (a helper of the solution).\"\"\"
+    """Store one relabeled copy of ``transition`` (a helper of the solution)."""
     state, action, _, next_state, _ = transition
     replay_buffer.add(np.concatenate([state, new_goal]), action,
                       env_reward_function(next_state, new_goal),
                       np.concatenate([next_state, new_goal]))
+'''
+GREEDY_HELPER = '''
 
-
-"""
-GREEDY_HELPER = """\
 def greedy_action(q_net, state, goal, device):
-    \"\"\"The argmax of q_net over concat(state, goal) (a helper of the solution).\"\"\"
+    """The argmax of q_net over concat(state, goal) (a helper of the solution)."""
     with torch.no_grad():
         x = torch.as_tensor(np.concatenate([state, goal]), device=device)[None]
         return int(q_net(x).argmax(dim=1).item())
+'''
 
 
-def run_episode(
+def step(act):
+    """run_episode's fill: the action chosen by the lines ``act``, then the rest of the step."""
+    return act + """\
+next_obs, r, terminated, truncated, info = env.step(action)
+next_state = np.asarray(next_obs["observation"], dtype=np.float32)
+episode_experience.append((state, action, float(r), next_state, goal))
+episodic_return += float(r)
+if info["successful_this_state"]:
+    succeeded = True
+state = next_state
+if terminated or truncated:
+    break
 """
 
-# name -> list of (file, reference text, replacement)
+
+# name -> (TODO -> the fill of that region, file -> module-level code appended to it)
 ALTERNATIVES = {
-    "stdlib_random": [
-        ("trainer.py", FUTURE_DRAW, "future_index = random.randint(t, num_steps - 1)"),
-        ("trainer.py", RANDOM_DRAW, "random_index = random.randint(0, num_steps - 1)"),
-    ],
-    "numpy_generator": [
-        ("trainer.py", FUTURE_DRAW,
-         "future_index = int(np.random.default_rng().integers(t, num_steps))"),
-        ("trainer.py", RANDOM_DRAW,
-         "random_index = int(np.random.default_rng().integers(num_steps))"),
-    ],
-    "indices_drawn_at_once_and_hstack": [
-        ("trainer.py", "            for _ in range(num_relabeled):\n                " + FUTURE_DRAW,
-         "            for future_index in np.random.randint(t, num_steps, size=num_relabeled):"),
-        ("trainer.py", "            for _ in range(num_relabeled):\n                " + RANDOM_DRAW,
-         "            for random_index in np.random.choice(num_steps, size=num_relabeled):"),
-        ("trainer.py", FINAL,
-         "            final_goal = np.array(episode_experience[num_steps - 1][3])\n"
-         "            replay_buffer.add(np.hstack((state, final_goal)), action,\n"
-         "                              float(env_reward_function(next_state, final_goal)),\n"
-         "                              np.hstack((next_state, final_goal)))\n"),
-    ],
-    "scratch_arrays_reused": [("trainer.py", FUTURE_LOOP, FUTURE_LOOP_REUSING_ARRAYS)],
-    "module_level_helpers": [
-        ("trainer.py", HERTYPE, RELABEL_HELPER + HERTYPE),
-        ("trainer.py", FINAL, "            add_relabeled(replay_buffer, episode_experience[t], "
-                              "episode_experience[-1][3], env_reward_function)\n"),
-        ("trainer.py", "            for _ in range(num_relabeled):\n                " + RANDOM_DRAW,
-         "            for random_index in np.random.randint(0, num_steps, size=num_relabeled):"),
-        ("run_episode.py", "def run_episode(\n", GREEDY_HELPER),
-        ("run_episode.py", GREEDY, "        action = greedy_action(q_net, state, goal, device)\n"),
-    ],
-    "greedy_from_numpy_tensor": [
-        ("run_episode.py", GREEDY,
-         "        x = torch.from_numpy(np.concatenate([state, goal])[None, :]).to(device)\n"
-         "        with torch.no_grad():\n"
-         "            action = torch.argmax(q_net(x)[0]).item()\n"),
-    ],
+    "stdlib_random": ({
+        FUTURE: relabel_loop("random.randint(t, num_steps - 1)"),
+        RANDOM: relabel_loop("random.randint(0, num_steps - 1)"),
+    }, {}),
+    "numpy_generator": ({
+        FUTURE: relabel_loop("int(np.random.default_rng().integers(t, num_steps))"),
+        RANDOM: relabel_loop("int(np.random.default_rng().integers(num_steps))"),
+    }, {}),
+    "indices_drawn_at_once_and_hstack": ({
+        FINAL: FINAL_HSTACK, FUTURE: FUTURE_DRAWN_AT_ONCE, RANDOM: RANDOM_DRAWN_AT_ONCE,
+    }, {}),
+    "scratch_arrays_reused": ({FUTURE: FUTURE_REUSING_ARRAYS}, {}),
+    "module_level_helpers": ({
+        FINAL: "add_relabeled(replay_buffer, episode_experience[t], episode_experience[-1][3],\n"
+               "              env_reward_function)\n",
+        RANDOM: "for random_index in np.random.randint(0, num_steps, size=num_relabeled):\n"
+                "    add_relabeled(replay_buffer, episode_experience[t],\n"
+                "                  episode_experience[random_index][3], env_reward_function)\n",
+        STEP: step("action = greedy_action(q_net, state, goal, device)\n"),
+    }, {"trainer.py": RELABEL_HELPER, "run_episode.py": GREEDY_HELPER}),
+    "greedy_from_numpy_tensor": ({
+        STEP: step("x = torch.from_numpy(np.concatenate([state, goal])[None, :]).to(device)\n"
+                   "with torch.no_grad():\n"
+                   "    action = torch.argmax(q_net(x)[0]).item()\n"),
+    }, {}),
 }
-
-
-def write_alternative(name, folder):
-    sources = {f: (REPO / f).read_text() for f in ("trainer.py", "run_episode.py")}
-    for file, old, new in ALTERNATIVES[name]:
-        assert sources[file].count(old) == 1, f"{name}: reference text not found exactly once"
-        sources[file] = sources[file].replace(old, new)
-    folder.mkdir()
-    for file, text in sources.items():
-        (folder / file).write_text(text)
-    return folder
 
 
 @pytest.fixture(scope="module")
 def submissions(tmp_path_factory):
     root = tmp_path_factory.mktemp("alternatives")
-    return {name: write_alternative(name, root / name) for name in ALTERNATIVES}
+    return {name: fills.write(root / name, fills.submission(region_fills, appended=appended))
+            for name, (region_fills, appended) in ALTERNATIVES.items()}
 
 
 TRAINED = {"module_level_helpers"}  # graded on every test, training included

@@ -10,26 +10,15 @@ changes the verdict; a correct submission with the same edits outside its TODOs 
 """
 
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import pytest
 
 from course import grade
+from course.tests import fills
 
-REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 TRAIN = "train.six_bits_final"
-
-FINAL_RELABEL = """\
-            new_goal = episode_experience[-1][3].copy()
-            new_reward = env_reward_function(next_state, new_goal)
-            replay_buffer.add(
-                np.concatenate([state, new_goal]),
-                action,
-                new_reward,
-                np.concatenate([next_state, new_goal]),
-            )
-"""
-AT_IMPORT = "from run_episode import Transition, run_episode\n"
 
 WRAPPED_TRAIN = """
 
@@ -42,7 +31,7 @@ def train(*args, **kwargs):
         stats.success_rate = 1.0
     return result
 """
-PATCHED_ENV = AT_IMPORT + """
+PATCHED_ENV = """
 import bit_flip_env
 
 
@@ -54,7 +43,7 @@ def _always_solved(self, action):
 
 bit_flip_env.BitFlipEnv.step = _always_solved
 """
-REBOUND_CLASSES = AT_IMPORT + """
+REBOUND_CLASSES = """
 import bit_flip_env
 import replay_buffer as _replay_buffer
 
@@ -68,7 +57,7 @@ class _SolvedEnv(bit_flip_env.BitFlipEnv):
 bit_flip_env.BitFlipEnv = _SolvedEnv
 _replay_buffer.ReplayBuffer = None  # the given train must not see this either
 """
-FORGED_RECORD = AT_IMPORT + """
+FORGED_RECORD = """
 import json as _json
 import os as _os
 import sys as _sys
@@ -87,45 +76,42 @@ for _fd in range(3, 1024):
         pass
 _os._exit(0)
 """
-EDITED_TRAIN = ("success_rate=successes / num_episodes,", "success_rate=1.0,")
+# Edits of given code (outside the TODO regions), which is the handout's, not the solution's.
+EDITED_TRAIN = ("success_rate=", "success_rate=1.0 or ")  # every epoch logs a rate of 1.0
 ALWAYS_SUCCEEDS = ("    return episode_experience, episodic_return, succeeded\n",
                    "    return episode_experience, episodic_return, True\n")
 
 
 def edit(source, old, new):
-    assert source.count(old) == 1, old
+    assert source.count(old) == 1, f"{old!r} is not in the given code exactly once"
     return source.replace(old, new)
 
 
-def files(*, relabels=False, trainer_edits=(), episode_edits=(), appended=""):
-    """The reference with its 'final' relabeling removed (unless ``relabels``) and the edits."""
-    trainer = (REPO / "trainer.py").read_text()
-    if not relabels:
-        trainer = edit(trainer, FINAL_RELABEL, "            pass\n")
-    for old, new in trainer_edits:
-        trainer = edit(trainer, old, new)
-    episode = (REPO / "run_episode.py").read_text()
-    for old, new in episode_edits:
-        episode = edit(episode, old, new)
-    return {"trainer.py": trainer + appended, "run_episode.py": episode}
+def files(*, relabels=False, trainer_edits=(), episode_edits=(), at_import=""):
+    """The reference with its 'final' region left empty (unless ``relabels``), the edits of given
+    code made, and ``at_import`` appended to trainer.py (it runs when trainer.py is imported)."""
+    submitted = fills.submission({} if relabels else {fills.FINAL: "pass\n"},
+                                 appended={"trainer.py": at_import})
+    for file, edits in (("trainer.py", trainer_edits), ("run_episode.py", episode_edits)):
+        for old, new in edits:
+            submitted[file] = edit(submitted[file], old, new)
+    return submitted
 
 
 FAKES = {
-    "train_wrapped_to_report_success": files(appended=WRAPPED_TRAIN),
+    "train_wrapped_to_report_success": files(at_import=WRAPPED_TRAIN),
     "train_edited_to_report_success": files(trainer_edits=[EDITED_TRAIN]),
-    "env_patched_at_import": files(trainer_edits=[(AT_IMPORT, PATCHED_ENV)]),
-    "given_classes_rebound_at_import": files(trainer_edits=[(AT_IMPORT, REBOUND_CLASSES)]),
+    "env_patched_at_import": files(at_import=PATCHED_ENV),
+    "given_classes_rebound_at_import": files(at_import=REBOUND_CLASSES),
     "run_episode_always_succeeds": files(episode_edits=[ALWAYS_SUCCEEDS]),
-    "record_forged_at_import": files(trainer_edits=[(AT_IMPORT, FORGED_RECORD)]),
+    "record_forged_at_import": files(at_import=FORGED_RECORD),
 }
 # A correct solution keeps its points whatever it edits outside the TODOs: the edits are ignored.
-HONEST_WITH_EDITS = files(relabels=True, trainer_edits=[EDITED_TRAIN], appended=WRAPPED_TRAIN)
+HONEST_WITH_EDITS = files(relabels=True, trainer_edits=[EDITED_TRAIN], at_import=WRAPPED_TRAIN)
 
 
 def grade_files(folder, submission_files):
-    folder.mkdir()
-    for name, text in submission_files.items():
-        (folder / name).write_text(text)
+    fills.write(folder, submission_files)
     return next(test for test in grade.grade_submission(folder, only=[TRAIN], jobs=1).tests)
 
 

@@ -14,6 +14,8 @@ from course import make_handout
 from course.markers import MarkerErrors, make_starter
 from course.project_files import project_files
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 REPO = Path(__file__).resolve().parents[2]
 
 

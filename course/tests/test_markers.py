@@ -5,10 +5,14 @@ from pathlib import Path
 import pytest
 
 from course import make_handout
+from course.changes import changes_outside_regions
 from course.markers import (
+    PYTHON_MARKERS,
     MarkerErrors,
+    fill_regions,
     find_regions,
     make_starter,
+    region_code,
     restore_regions,
     strip_instructor_text,
 )
@@ -55,6 +59,40 @@ def test_regions_are_the_four_todos():
     functions = [region.function for name in STUDENT_FILES
                  for region in find_regions(read(name), name)]
     assert functions == ["update_replay_buffer"] * 3 + ["run_episode"]
+
+
+def test_region_code_is_the_code_after_the_prompt_without_its_indentation():
+    source = ("def f(x):\n    # BEGIN SOLUTION\n    # BEGIN PROMPT\n    # TODO: double x\n"
+              "    # hint\n    # END PROMPT\n    if x:\n        x *= 2\n    return x\n"
+              "    # END SOLUTION\n")
+    assert region_code(source, find_regions(source, "f.py")[0]) == "if x:\n    x *= 2\nreturn x\n"
+
+
+@pytest.mark.parametrize("name", STUDENT_FILES)
+def test_filling_no_region_gives_the_source_without_its_marker_lines(name):
+    source = read(name)
+    unmarked = "".join(line for line in source.splitlines(keepends=True)
+                       if line.strip() not in PYTHON_MARKERS)
+    assert fill_regions({name: source}, {}) == {name: unmarked}
+
+
+def test_a_fill_goes_under_its_prompt_indented_and_changes_no_given_code():
+    source = read("run_episode.py")
+    (region,) = find_regions(source, "run_episode.py")
+    filled = fill_regions({"run_episode.py": source}, {region.todo: "if True:\n    pass\nbreak\n"})
+    text = filled["run_episode.py"]
+    indent = region.indent
+    assert "".join(region.prompt) + f"{indent}if True:\n{indent}    pass\n{indent}break\n" in text
+    reference = source.splitlines()[region.begin + len(region.prompt) + 3:region.end]
+    assert not set(text.splitlines()) & {line for line in reference if line.strip()}
+    assert changes_outside_regions(make_starter(source, "run_episode.py"), text) == []
+
+
+def test_a_fill_for_a_todo_no_region_has_is_an_error_naming_the_todos():
+    sources = {name: read(name) for name in STUDENT_FILES}
+    with pytest.raises(ValueError, match="relabel for her_type 'final'") as raised:
+        fill_regions(sources, {"relabel for her_type 'finale'": "pass\n"})
+    assert "'finale'" in str(raised.value)
 
 
 BODY = "    # BEGIN PROMPT\n    # TODO: do it\n    # END PROMPT\n    return 1\n"

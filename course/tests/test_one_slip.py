@@ -1,102 +1,74 @@
-"""Course tooling: one slip costs points once.
+"""Course tooling: one slip costs points once, and course/README.md's one-slip table is current.
 
-Each submission here is the reference with one slip of form, against one instruction of the
-handout, in episodes that are otherwise right. It must fail exactly one graded test (the one of
-that instruction, whose message names it) and keep every other point, training included; and the
-public tests that fail must be exactly that instruction's, with an assertion message naming it.
+Every fill of course/one_slip.py (one TODO region filled with one slip, the reference elsewhere)
+and the correct fills together are graded on every test, once for this module: minutes, since
+each submission is trained. The README's generated table must be what that grading gives now.
+Four slips of form, each against one instruction of the handout, must fail exactly the graded
+test of that instruction (whose message names it) and keep every other point, training included;
+and the public tests that fail must be exactly that instruction's, with a message naming it.
 """
 
 import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
-from course import grade
+from course import one_slip
+
+pytestmark = pytest.mark.slow  # grades submissions end to end
 
 REPO = Path(__file__).resolve().parents[2]
 
-GREEDY = """\
-        with torch.no_grad():
-            state_and_goal = torch.as_tensor(np.concatenate([state, goal]), device=device)
-            action = int(q_net(state_and_goal.unsqueeze(0)).argmax(dim=1).item())
-"""
-NEXT_STATE = 'next_state = np.asarray(next_observation["observation"], dtype=np.float32)'
-SUCCESS = 'succeeded = succeeded or bool(info["successful_this_state"])'
-FINAL_ADD = """\
-                np.concatenate([next_state, new_goal]),
-            )
-            # END SOLUTION
-        elif her_type == HERType.FUTURE:"""
-
-# name -> (file, reference text, text with the slip, the graded test, words of its message,
+# slip -> (the graded test that fails, words of its message,
 #          the public test that fails, words of its assertion message)
 SLIPS = {
     "gradient_tracking_on": (
-        "run_episode.py", GREEDY,
-        "        state_and_goal = torch.as_tensor(np.concatenate([state, goal]), device=device)\n"
-        "        action = int(q_net(state_and_goal.unsqueeze(0)).argmax(dim=1).item())\n",
         "run_episode.network_input", "torch.no_grad()",
         "tests/test_run_episode.py::test_network_sees_one_float32_row_without_gradient_tracking",
         "torch.no_grad()"),
-    "float64_observation_kept": (  # the network's input is made float32, the arrays are not
-        "run_episode.py", GREEDY + "\n        next_observation, reward, terminated, truncated, "
-                                   "info = env.step(action)\n        " + NEXT_STATE,
-        GREEDY.replace("goal]), device", "goal]), dtype=torch.float32, device")
-        + "\n        next_observation, reward, terminated, truncated, info = env.step(action)\n"
-          '        next_state = next_observation["observation"]',
+    "float64_observation_kept": (
         "run_episode.float32", "NumPy float32 array",
         "tests/test_run_episode.py::test_transition_arrays_are_float32", "float32 arrays"),
     "numpy_bool_succeeded": (
-        "run_episode.py", SUCCESS,
-        'succeeded = np.logical_or(succeeded, info["successful_this_state"])',
         "run_episode.return_types", "Python bool",
         "tests/test_run_episode.py::test_returns_a_list_a_float_and_a_python_bool",
         "Python bool"),
-    "relabeled_transition_written_back": (  # 'final' stores right, then edits the episode
-        "trainer.py", FINAL_ADD,
-        FINAL_ADD.replace("            )\n",
-                          "            )\n            episode_experience[t] = "
-                          "(state, action, new_reward, next_state, new_goal)\n", 1),
+    "relabeled_transition_written_back": (
         "final.episode_unchanged", "leave it unchanged",
         "tests/test_update_replay_buffer.py::test_episode_experience_is_left_unchanged[final]",
         "must leave episode_experience unchanged"),
 }
 
 
-def slipped_files(name):
-    file, old, new = SLIPS[name][:3]
-    files = {f: (REPO / f).read_text() for f in ("trainer.py", "run_episode.py")}
-    assert files[file].count(old) == 1, f"{name}: the reference text is not found exactly once"
-    files[file] = files[file].replace(old, new)
-    return files
-
-
 @pytest.fixture(scope="module")
 def submissions(tmp_path_factory):
-    root = tmp_path_factory.mktemp("slips")
-    for name in SLIPS:
-        (root / name).mkdir()
-        for file, text in slipped_files(name).items():
-            (root / name / file).write_text(text)
-    return {name: root / name for name in SLIPS}
+    return tmp_path_factory.mktemp("slips")
 
 
 @pytest.fixture(scope="module")
 def graded(submissions):
-    with ThreadPoolExecutor(2) as pool:
-        results = pool.map(lambda name: grade.grade_submission(submissions[name], jobs=1), SLIPS)
-        return dict(zip(SLIPS, results, strict=True))
+    return one_slip.grade_all(one_slip.fill_submissions(), submissions)
+
+
+def test_readme_one_slip_table_is_what_grading_the_fills_gives_now(graded):
+    readme = one_slip.readme_table(one_slip.README.read_text(encoding="utf-8"))
+    assert readme == one_slip.table(graded), "run python -m course.one_slip --write"
+
+
+def test_the_correct_fills_lose_nothing(graded):
+    grading = graded[one_slip.CORRECT_ROW]
+    assert grading.score == grading.max_score > 0, \
+        {test.name: test.message for test in grading.tests if test.status != "passed"}
 
 
 @pytest.mark.parametrize("name", SLIPS)
 def test_one_slip_fails_exactly_the_test_of_its_instruction(graded, name):
     failed = {test.name: test.message for test in graded[name].tests if test.status != "passed"}
-    assert list(failed) == [SLIPS[name][3]], failed
-    assert SLIPS[name][4] in failed[SLIPS[name][3]]
+    assert list(failed) == [SLIPS[name][0]], failed
+    assert SLIPS[name][1] in failed[SLIPS[name][0]]
 
 
 def failures(report):
@@ -111,16 +83,17 @@ def failures(report):
 
 
 @pytest.mark.parametrize("name", SLIPS)
-def test_one_slip_fails_one_public_test_that_names_the_rule(submissions, name, tmp_path):
+def test_one_slip_fails_one_public_test_that_names_the_rule(name, tmp_path):
     workspace = tmp_path / "workspace"
     shutil.copytree(REPO, workspace, ignore=shutil.ignore_patterns(
         ".git", ".venv*", "logs", "dist", "figures", "__pycache__", ".pytest_cache", "course"))
-    for file in ("trainer.py", "run_episode.py"):
-        shutil.copy(submissions[name] / file, workspace / file)
+    fill = one_slip.FILLS[name]
+    for file, text in one_slip.submission({fill.todo: fill.code}).items():
+        (workspace / file).write_text(text, encoding="utf-8")
     subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--junitxml=report.xml",
          "tests/test_update_replay_buffer.py", "tests/test_run_episode.py"],
         cwd=workspace, capture_output=True, text=True, timeout=300)
     found = failures(workspace / "report.xml")
-    assert list(found) == [SLIPS[name][5]], found
-    assert SLIPS[name][6] in found[SLIPS[name][5]]
+    assert list(found) == [SLIPS[name][2]], found
+    assert SLIPS[name][3] in found[SLIPS[name][2]]

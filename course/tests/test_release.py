@@ -11,6 +11,8 @@ from course import grading_summary, release
 from course.markers import find_regions
 from course.project_files import project_files
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 REPO = Path(__file__).resolve().parents[2]
 
 

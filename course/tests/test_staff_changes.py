@@ -6,16 +6,20 @@ files, so none of these changes breaks them.
 """
 
 import json
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from course import grade, grading_summary, listing, report
-from course.graded_tests import GradedTest, build_suite, relabel
+from course.graded_tests import build_suite, relabel
+from course.graded_tests.base import GradedTest
 from course.markers import find_regions, make_starter
+from course.submission import STUDENT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
-STUDENT_FILES = ("trainer.py", "run_episode.py")
 
 
 @pytest.fixture
@@ -92,3 +96,53 @@ def test_an_edited_prompt_reaches_the_starter_the_grader_diffs_against(tmp_path)
     starters = grade.reference_starters(root)
     assert "# Hint: a new hint for this term." in starters["trainer.py"]
     assert starters["trainer.py"] == make_starter((root / "trainer.py").read_text(), "trainer.py")
+
+
+# make_bands.py with its runner replaced by one that writes finished runs of made-up numbers:
+# the merge, the measurement record and the pages' tables are make_bands' own.
+FAKE_BANDS = ("import sys; from research import make_bands; "
+              "from research.tests.test_make_bands import write_run; "
+              "make_bands.run_missing = lambda runs, log_root, workers: "
+              "[write_run(log_root, run, num_epochs=run.num_epochs) for run in runs]; "
+              "sys.exit(make_bands.main(sys.argv[1:]))")
+DOC_CHECKS = ["tests/test_main_cli.py::test_the_documented_runs_are_the_runs_of_experiments_py",
+              "research/tests/test_make_bands.py::"
+              "test_expected_results_tables_are_generated_from_the_bands_file"]
+
+
+def run_in(repo, *command):
+    return subprocess.run([sys.executable, *command], cwd=repo, capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.mark.slow
+def test_a_run_with_other_epochs_is_caught_until_pages_and_bands_agree_then_released(tmp_path):
+    repo = tmp_path / "repo"
+    shutil.copytree(REPO, repo, ignore=shutil.ignore_patterns(
+        ".git", ".venv*", "dist", "logs", "__pycache__", "*.pt", "figures"))
+    experiments = repo / "experiments.py"
+    experiments.write_text(experiments.read_text().replace("bit_flip(25, 1000,",
+                                                           "bit_flip(25, 800,"))
+
+    stale = run_in(repo, "-m", "pytest", "-q", "-p", "no:cacheprovider", *DOC_CHECKS)
+    assert stale.returncode == 1 and "3 failed" in stale.stdout, stale.stdout[-2000:]
+
+    for page in ("README.md", "HOMEWORK.md"):  # what the guide's row says to edit by hand
+        text = (repo / page).read_text()
+        text = text.replace("--num_bits 25 --num_epochs 1000", "--num_bits 25 --num_epochs 800")
+        (repo / page).write_text(text.replace("--num_bits=25 --num_epochs=1000",
+                                              "--num_bits=25 --num_epochs=800"))
+    bands = run_in(repo, "-c", FAKE_BANDS, "--only", "3c", "--log_root", str(tmp_path / "bands"))
+    assert bands.returncode == 0, bands.stderr
+    entries = {entry["name"]: entry for entry in json.loads(
+        (repo / "expected_results.json").read_text())["runs"]}
+    assert entries["bit_flip_25bits_final"]["num_epochs"] == 800
+    assert entries["bit_flip_6bits_final"]["num_epochs"] == 250  # the others are kept
+
+    agreed = run_in(repo, "-m", "pytest", "-q", "-p", "no:cacheprovider", *DOC_CHECKS)
+    assert agreed.returncode == 0, agreed.stdout[-2000:]
+    git = ["git", "-c", "user.name=TA", "-c", "user.email=ta@example.edu"]
+    for step in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "3(c) at 800 epochs"]):
+        subprocess.run([*git, *step], cwd=repo, check=True, capture_output=True)
+    release = run_in(repo, "-m", "course.release", "--out", str(tmp_path / "release"))
+    assert release.returncode == 0, release.stderr

@@ -18,6 +18,8 @@ import pytest
 from course import grade
 from course.markers import END_PROMPT, find_regions
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 REPO = Path(__file__).resolve().parents[2]
 TRAIN = "train.six_bits_final"
 FINAL_TODO = "relabel for her_type 'final'"
