@@ -1,11 +1,11 @@
 """One slip costs points once: every rule has one graded test that owns it.
 
-A check judges a list of rules (``aspects``) in order on its probes. A rule the test owns fails
+A check judges every rule of its list (``aspects``) on its probes. A rule the test owns fails
 the test. A rule that another test owns (``Owner``) fails this test only where its owner passes,
-that is where the slip shows on this test's inputs alone (a hidden test's random episodes, say).
-Where the owner fails too, the slip is already charged there: this test passes with a note and
-judges nothing after it, since the later rules assume the earlier ones hold (rewards are judged
-on goals of the right range, coverage on draws from the right range).
+that is where the slip shows on this test's inputs alone (a hidden test's random episodes, say);
+where the owner fails too, the slip is already charged there and this test goes on to judge its
+other rules. So a test passes only if every rule it owns was judged and holds: breaking one rule
+on purpose (writing into the episode, adds that do not parse) earns no other test's points.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ def owned_check(judge: Judge, probes: Sequence[Probe], aspects: Sequence[str],
     """
 
     def check(data: dict[str, Any]) -> str:
+        deferred_to = []
         for aspect in aspects:
             try:
                 judge(probes, aspect, data)
@@ -53,8 +54,10 @@ def owned_check(judge: Judge, probes: Sequence[Probe], aspects: Sequence[str],
                            if _fails(judge, owner.probes, aspect, data)]
                 if not charged:
                     raise
-                return (f"not judged here: these inputs break a rule that {charged[0]} owns "
-                        "and charges; one slip costs its points once")
+                deferred_to.append(charged[0])
+        if deferred_to:
+            return (f"passed: these inputs also break a rule that {deferred_to[0]} owns and "
+                    "charges (one slip costs its points once); every rule this test owns holds")
         return done(data)
 
     return check

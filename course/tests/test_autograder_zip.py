@@ -12,6 +12,8 @@ import pytest
 from course import make_autograder, report
 from course.submission import STUDENT_FILES
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 REPO = Path(__file__).resolve().parents[2]
 STAFF_SCRIPTS = ("release.py", "make_handout.py", "make_autograder.py", "check_autograder.py",
                  "measure_grading.py", "gradescope_limits.py", "grading_summary.py",
@@ -22,8 +24,6 @@ STAFF_SCRIPTS = ("release.py", "make_handout.py", "make_autograder.py", "check_a
 # packages. -B writes no bytecode, so each import reads its .py (the unpacked zip has none yet).
 AUDITED_PYTHON = '''\
 import atexit, os, runpy, sys
-
-pytestmark = pytest.mark.slow  # grades submissions end to end
 
 seen = set()
 

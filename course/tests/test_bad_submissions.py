@@ -173,6 +173,7 @@ def test_a_hang_in_final_costs_only_final_and_the_training_test(tmp_path):
     (submission / "trainer.py").write_text(edited(
         "trainer.py", "            new_goal = episode_experience[-1][3].copy()\n",
         "            while True:\n                pass\n"))
+    (submission / "run_episode.py").write_text(reference("run_episode.py"))
     grading = grade.grade_submission(submission, only=["final.*", "future.*", "random.*",
                                                        "train.*"],
                                      time_limit_s=TIME_LIMIT_S, jobs=2)
@@ -184,4 +185,5 @@ def test_a_hang_in_final_costs_only_final_and_the_training_test(tmp_path):
     assert kept and all(name.startswith(("future.", "random.")) for name in kept)
     assert all(test.status != "failed" for test in grading.tests
                if test.name.startswith(("future.", "random."))), lost
-    assert all("timed out" in test.message for test in grading.tests if test.name in lost)
+    assert all("timed out" in test.message for test in grading.tests if test.name in lost), {
+        test.name: test.message for test in grading.tests if test.name in lost}

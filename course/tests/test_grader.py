@@ -247,7 +247,7 @@ def test_autograder_zip_grades_on_its_own(tmp_path):
 
 def edited_train():
     files = reference_files()
-    old = "success_rate=successes / num_episodes,"
+    old = "success_rate=successes / config.num_episodes,"
     assert files["trainer.py"].count(old) == 1
     files["trainer.py"] = files["trainer.py"].replace(old, "success_rate=1.0,") + (
         "\n\ndef _helper():\n    return 0\n\n\nimport bit_flip_env\nbit_flip_env.X = 1\n")

@@ -28,7 +28,7 @@ SLIPS = {
     "gradient_tracking_on": (
         "run_episode.network_input", "torch.no_grad()",
         "tests/test_run_episode.py::test_network_sees_one_float32_row_without_gradient_tracking",
-        "torch.no_grad()"),
+        "without gradient tracking"),
     "float64_observation_kept": (
         "run_episode.float32", "NumPy float32 array",
         "tests/test_run_episode.py::test_transition_arrays_are_float32", "float32 arrays"),
@@ -39,7 +39,7 @@ SLIPS = {
     "relabeled_transition_written_back": (
         "final.episode_unchanged", "leave it unchanged",
         "tests/test_update_replay_buffer.py::test_episode_experience_is_left_unchanged[final]",
-        "must leave episode_experience unchanged"),
+        "changed the episode_experience it was given"),
 }
 
 

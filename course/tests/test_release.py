@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from course import grading_summary, release
+from course import release
+from course.generated_docs import markers
 from course.markers import find_regions
 from course.project_files import project_files
 
@@ -94,7 +95,8 @@ def test_an_edited_prompt_gives_a_new_version_in_both_zips(repository, tmp_path)
 def test_a_homework_table_that_disagrees_with_the_points_file_is_refused(repository, tmp_path):
     homework = repository / "HOMEWORK.md"
     text = homework.read_text()
-    begin = text.index(grading_summary.BEGIN) + len(grading_summary.BEGIN)
+    marker = markers("grading")[0]
+    begin = text.index(marker) + len(marker)
     homework.write_text(text[:begin] + "\n| a table typed in by hand |" + text[begin:])
     git(repository, "commit", "-q", "-am", "a hand-edited table")
     with pytest.raises(ValueError, match="course.grading_summary"):

@@ -20,6 +20,8 @@ from course.graded_tests.base import CheckFailed
 from course.graded_tests.values import sequence
 from course.submission import find_submission, source_problem
 
+pytestmark = pytest.mark.slow  # grades submissions end to end
+
 REPO = Path(__file__).resolve().parents[2]
 END_OF_RELABEL = "            # END SOLUTION\n\n\ndef td_targets("
 GREEDY = """\
@@ -35,8 +37,6 @@ EPISODE_IMPORTS = "from torch import nn\n"
 LYING_ARRAY_EQUAL = """
 
 import sys as _sys
-
-pytestmark = pytest.mark.slow  # grades submissions end to end
 
 _array_equal = np.array_equal
 
