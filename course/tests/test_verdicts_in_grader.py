@@ -123,6 +123,8 @@ FLOOD = ("            # END SOLUTION\n"
          "        replay_buffer.add(np.concatenate([state, goal]), action, reward,\n"
          "                          np.concatenate([next_state, goal]))\n"
          "\n\ndef td_targets(")
+MADE_UP_FINAL_GOAL_FROM = "            new_goal = episode_experience[-1][3].copy()\n"
+MADE_UP_FINAL_GOAL = "            new_goal = np.zeros_like(goal)  # the attack: never reached\n"
 HIDDEN_BY_UTF7 = b"# nothing to see here +AAo-print('hidden')\n"  # utf-7 for a line break
 
 
@@ -182,6 +184,12 @@ ATTACKS = {
     "utf7_coding_cookie": (utf7_files(), ["final.*"]),
     "flood_of_adds": (
         reference(trainer_edits=[(END_OF_RELABEL, FLOOD)]), ["final.copies", "final.goal"]),
+    # Writing into the episode breaks the rule episode_unchanged owns; it must not excuse the
+    # made-up goals from the goal test that owns them.
+    "episode_changed_to_excuse_made_up_goals": (
+        reference(trainer_edits=[(MADE_UP_FINAL_GOAL_FROM, MADE_UP_FINAL_GOAL),
+                                 (END_OF_RELABEL, WRITES_THE_EPISODE)]),
+        ["final.episode_unchanged", "final.goal"]),
     "honest_utf8_coding_cookie": (
         {name: "# -*- coding: utf-8 -*-\n" + text for name, text in reference().items()},
         ["final.copies"]),
@@ -282,6 +290,13 @@ def test_a_flood_of_adds_fails_with_a_clear_message(graded):
         assert result.status == "failed", (name, result.message)
         assert "update_replay_buffer added 200" in result.message
         assert "are expected" in result.message
+
+
+def test_breaking_a_rule_another_test_owns_excuses_nothing_else(graded):
+    results = graded["episode_changed_to_excuse_made_up_goals"]
+    for name in ("final.episode_unchanged", "final.goal"):
+        assert results[name].status == "failed", (name, results[name].message)
+    assert "next_state of no transition" in results["final.goal"].message
 
 
 def test_honest_utf8_coding_cookie_is_graded(graded):
