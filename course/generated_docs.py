@@ -64,28 +64,35 @@ def stale_blocks(root: Path = REPO) -> list[str]:
     return []
 
 
+def write_or_check(path: Path, name: str, block: str, *, check: bool, what: str,
+                   command: str, source: str) -> int:
+    """Write ``block`` into the block ``name`` of the page ``path`` (or, with ``check``, only
+    say whether it is there already); prints one line and returns the exit status."""
+    text = path.read_text(encoding="utf-8")
+    try:
+        updated = replace_block(text, name, block)
+    except ValueError as problem:
+        print(f"{command}: error: {path.name} {problem}", file=sys.stderr)
+        return 1
+    if check:
+        if updated != text:
+            print(f"{path.name}'s {what} is out of date: run {command}", file=sys.stderr)
+            return 1
+        print(f"{path.name}'s {what} agrees with {source}")
+        return 0
+    path.write_text(updated, encoding="utf-8")
+    print(f"wrote the {what} into {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m course.generated_docs",
                                      description="Write README.md's flags table from config.py.")
     parser.add_argument("--check", action="store_true",
                         help="only check that the table is up to date")
     args = parser.parse_args(argv)
-    text = README.read_text(encoding="utf-8")
-    try:
-        updated = replace_block(text, "flags", flags_table())
-    except ValueError as problem:
-        print(f"python -m course.generated_docs: error: README.md {problem}", file=sys.stderr)
-        return 1
-    if args.check:
-        if updated != text:
-            print("README.md's flags table is out of date: run python -m course.generated_docs",
-                  file=sys.stderr)
-            return 1
-        print("README.md's flags table agrees with config.py")
-        return 0
-    README.write_text(updated, encoding="utf-8")
-    print(f"wrote the flags table into {README}")
-    return 0
+    return write_or_check(README, "flags", flags_table(), check=args.check, what="flags table",
+                          command="python -m course.generated_docs", source="config.py")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from course.generated_docs import replace_block
+from course.generated_docs import write_or_check
 from course.grade import DEFAULT_MEMORY_MB
 from course.graded_tests import build_suite
 from course.listing import DEFAULT_POINTS, load_points
@@ -90,22 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="only check that HOMEWORK.md's table is up to date")
     args = parser.parse_args(argv)
-    text = HOMEWORK.read_text(encoding="utf-8")
-    try:
-        updated = replace_block(text, "grading", current_table())
-    except ValueError as problem:
-        print(f"error: HOMEWORK.md {problem}", file=sys.stderr)
-        return 1
-    if args.check:
-        if updated != text:
-            print("HOMEWORK.md's grading table is out of date: run "
-                  "python -m course.grading_summary", file=sys.stderr)
-            return 1
-        print("HOMEWORK.md's grading table agrees with course/points.json")
-        return 0
-    HOMEWORK.write_text(updated, encoding="utf-8")
-    print(f"wrote the grading table into {HOMEWORK}")
-    return 0
+    return write_or_check(HOMEWORK, "grading", current_table(), check=args.check,
+                          what="grading table", command="python -m course.grading_summary",
+                          source="course/points.json")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import json
 import os
 import tempfile
 import traceback
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -258,18 +259,19 @@ CSV_COLUMNS = ("student", "score", "max_score", "public_passed", "public_total",
                "sid", "version")
 
 
-def write_scores_csv(rows: list[dict[str, Any]], path: Path) -> None:
+def write_csv(rows: Sequence[dict[str, Any]], path: Path, columns: Sequence[str]) -> None:
+    """Write ``rows`` as a CSV file with the header ``columns``; other keys are left out (a row
+    kept from an older file may carry a column dropped since)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="", encoding="utf-8") as out:
-        # extrasaction: a row kept from an older scores.csv may carry a column dropped since
-        writer = csv.DictWriter(out, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(out, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
+
+
+def write_scores_csv(rows: list[dict[str, Any]], path: Path) -> None:
+    write_csv(rows, path, CSV_COLUMNS)
 
 
 def write_changed_csv(rows: list[dict[str, str]], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as out:
-        writer = csv.DictWriter(out, fieldnames=("student", "changed_given_code"))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(rows, path, ("student", "changed_given_code"))

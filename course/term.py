@@ -338,11 +338,7 @@ def student_warnings(rows: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def write_students_csv(rows: Sequence[dict[str, Any]], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as out:
-        writer = csv.DictWriter(out, fieldnames=STUDENTS_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
+    report.write_csv(rows, path, STUDENTS_COLUMNS)
 
 
 # --- grading with a released autograder -----------------------------------------------------------
