@@ -9,6 +9,10 @@ from course import similarity
 from course.markers import PYTHON_MARKERS, find_regions, make_starter, stub
 from course.submission import STUDENT_FILES
 
+# A staff tool's package, from course/requirements.txt (CI installs it; a checkout with only
+# requirements.txt skips these tests and says why).
+pytest.importorskip("copydetect", reason="staff tools need pip install -r course/requirements.txt")
+
 REPO = Path(__file__).resolve().parents[2]
 
 # A correct fill written apart from the reference, in another style: (file, its regions' code).

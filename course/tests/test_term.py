@@ -16,6 +16,10 @@ import pytest
 from course import grade, make_autograder, report, term, version
 from course.tests.test_grader import reference_files, starter_files, write_submission
 
+# A staff tool's package, from course/requirements.txt (CI installs it; a checkout with only
+# requirements.txt skips these tests and says why).
+pytest.importorskip("yaml", reason="staff tools need pip install -r course/requirements.txt")
+
 REPO = Path(__file__).resolve().parents[2]
 ONLY = ["final.copies"]  # one small group: these tests are about the batch, not the grading
 METADATA = """\
