@@ -354,7 +354,16 @@ def check_types(call: Call, args: dict[str, Any]) -> None:
                           f"{show(succeeded)}; e.g. bool(...) makes one")
 
 
+def check_attempted(call: Call, args: dict[str, Any]) -> None:
+    """A call that never steps the env has done nothing to judge (every probe's episode needs
+    at least one step): every test fails, so a step loop left empty earns no points."""
+    if not call.steps:
+        raise CheckFailed(f"{call.where}: run_episode never called env.step, so there is "
+                          "nothing of the episode to judge")
+
+
 ASPECTS = {
+    "attempted": check_attempted,
     "greedy": check_greedy, "network_input": check_network_input,
     "integer_actions": check_integer_actions, "length": check_length,
     "transitions": check_transitions, "float32": check_float32, "success": check_success,
@@ -431,6 +440,7 @@ def build() -> tuple[list[Group], list[GradedTest]]:
         # A test owns the rules whose owner it is; it defers the others to their owners.
         deferred = {aspect: owned for aspect, owned in owners.items()
                     if all(owner.test != full_name for owner in owned)}
+        aspects = ("attempted", *aspects)  # owned by no test: never excused (check_attempted)
         return GradedTest(full_name, description, group.name,
                           probes_read(chosen, deferred, aspects),
                           make_check(chosen, aspects, deferred))

@@ -19,6 +19,8 @@ from course import grade, probe
 from course.graded_tests.base import CheckFailed
 from course.graded_tests.values import sequence
 from course.submission import find_submission, source_problem
+from course.tests import fills
+from course.tests.fills import FINAL, FUTURE, RANDOM, STEP
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 
@@ -324,3 +326,11 @@ def test_describe_caps_what_it_describes_of_one_value():
     assert described["length"] == 100 and len(described["items"]) < 100
     with pytest.raises(CheckFailed, match="too long to check"):
         sequence(described, "episode_experience")
+
+
+def test_todo_regions_left_as_pass_score_nothing(tmp_path):
+    # The given code around each TODO runs (an empty episode, the originals stored): no test
+    # may pass on it vacuously.
+    nothing = fills.submission({todo: "pass\n" for todo in (FINAL, FUTURE, RANDOM, STEP)})
+    grading = grade.grade_submission(write(tmp_path / "nothing", nothing), jobs=2)
+    assert grading.score == 0, {test.name: test.message for test in grading.tests if test.score}
