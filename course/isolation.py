@@ -288,8 +288,26 @@ def _namespace_of(pid: int) -> str | None:
         return None
 
 
-def namespace_of_child(pid: int, timeout_s: float = 5.0) -> str | None:
-    """The PID namespace of the first child of ``unshare`` (``pid``), once it exists."""
+class PinnedNamespace:
+    """A child's PID namespace, held open by the grader until its sweep is done.
+
+    The kernel hands the number of a freed namespace (``pid:[4026532175]``) to the next one made,
+    so a sweep by number that runs after the child's namespace is gone would kill the processes
+    of another child (another grader's, or another group's). An open descriptor of the namespace
+    keeps it, and so its number, alive.
+    """
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.name = os.readlink(f"/proc/self/fd/{fd}")
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def namespace_of_child(pid: int, timeout_s: float = 5.0) -> PinnedNamespace | None:
+    """The PID namespace of the first child of ``unshare`` (``pid``), once it exists, pinned;
+    the caller closes it after the sweep."""
     deadline = time.monotonic() + timeout_s
     own = _namespace_of(os.getpid())
     while time.monotonic() < deadline:
@@ -298,9 +316,13 @@ def namespace_of_child(pid: int, timeout_s: float = 5.0) -> str | None:
         except OSError:
             return None  # unshare is gone: its child died with it
         for child in children:
-            found = _namespace_of(int(child))
-            if found is not None and found != own:
+            try:
+                found = PinnedNamespace(os.open(f"/proc/{child}/ns/pid", os.O_RDONLY))
+            except OSError:
+                continue  # that child is gone already
+            if found.name != own:
                 return found
+            found.close()  # unshare's child before it entered its namespace
         time.sleep(0.005)
     return None
 

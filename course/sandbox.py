@@ -176,6 +176,7 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
     token = secrets.token_hex(16)
     slot = isolation.SLOTS.take()
     uid = isolation.sandbox_uid(slot) if isolation_.drops_user else None
+    namespace = None  # pinned until the sweep is over (isolation.PinnedNamespace)
     try:
         with tempfile.TemporaryDirectory(prefix="probe-") as private, \
                 tempfile.TemporaryFile(prefix="records-") as records:
@@ -202,7 +203,7 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
             _kill_group(process)
             if run.timed_out:
                 run.returncode = process.wait()
-            survivors = isolation.sweep(uid, namespace)
+            survivors = isolation.sweep(uid, namespace.name if namespace else None)
             run.seconds = time.monotonic() - start
             reader.join(timeout=5)  # every writer is dead now, so the pipe is at its end
             process.stdout.close()
@@ -222,6 +223,8 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
             if run.returncode == LAUNCH_FAILED and not run.started:  # no student code ran
                 raise SandboxFailed(run.output.strip()[-500:] or "the sandbox did not start")
     finally:
+        if namespace is not None:
+            namespace.close()
         if uid is not None:
             isolation.remove_files_of(uid)
         isolation.SLOTS.give_back(slot)

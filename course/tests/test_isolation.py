@@ -135,6 +135,28 @@ def test_two_graders_never_hold_the_same_sandbox_slot():
         isolation.SLOTS.give_back(held)
 
 
+def new_namespace_name() -> str:
+    return subprocess.run(["unshare", "--fork", "--pid", "--mount-proc", "readlink",
+                           "/proc/self/ns/pid"], capture_output=True, text=True,
+                          check=True, timeout=30).stdout.strip()
+
+
+def test_a_finished_childs_namespace_keeps_its_number_until_its_sweep_is_done():
+    # The kernel gives a freed namespace's number to the next new one: a sweep by that number
+    # would kill another child, as it did to whole strategies of concurrently graded submissions.
+    child = subprocess.Popen(["unshare", "--fork", "--pid", "--mount-proc", "sleep", "1"])
+    pinned = isolation.namespace_of_child(child.pid)
+    try:
+        assert pinned is not None and pinned.name.startswith("pid:[")
+        child.wait(timeout=30)
+        assert pinned.name not in {new_namespace_name() for _ in range(30)}
+    finally:
+        if pinned is not None:
+            pinned.close()
+        child.kill()
+        child.wait()
+
+
 def test_a_memory_hog_is_told_the_container_limit_that_applied(tmp_path):
     from course.gradescope_limits import run_limited
 

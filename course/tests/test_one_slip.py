@@ -55,7 +55,13 @@ def graded(submissions):
 
 def test_readme_one_slip_table_is_what_grading_the_fills_gives_now(graded):
     readme = one_slip.readme_table(one_slip.README.read_text(encoding="utf-8"))
-    assert readme == one_slip.table(graded), "run python -m course.one_slip --write"
+    now = one_slip.table(graded)
+    differ = {row.split(" | ")[0].strip("| `") for row in set(now.splitlines())
+              - set(readme.splitlines())}
+    # What the grader said on the rows that changed: a slip's new verdict, or a machine fault.
+    said = {name: {test.name: test.message[:300] for test in graded[name].tests
+                   if test.status == "failed"} for name in differ}
+    assert readme == now, f"run python -m course.one_slip --write; the rows now: {said}"
 
 
 def test_the_correct_fills_lose_nothing(graded):
