@@ -4,8 +4,8 @@
     python -m research.scaling_study --seeds 3     # seeds 42, 43, 44: the figure shows their spread
     python -m research.scaling_study --bits 10 30 --dry_run
 
-Every run is ``main.py`` with the assignment's defaults (16 episodes and 40 gradient steps per
-epoch, k = 4 relabels for future); only the number of epochs grows with n: max(250, 30 n). The
+Every run is ``main.py`` with the assignment's defaults (``config.TrainConfig``); only the
+number of epochs grows with n: max(250, 30 n). The
 runs go to ``--log_root`` (default ``logs/scaling``) and, as with ``experiments.py``, finished
 runs are skipped when the command is run again. At the end it prints a table and writes
 ``scaling.png`` and ``scaling.pdf``: the success rate over each run's last 50 epochs against n,
