@@ -118,7 +118,12 @@ def run_training(config: TrainConfig, env: gym.Env, run_dir: Path, steps_per_epi
 
 
 def main(argv: list[str] | None = None) -> int:
-    config = parse_config(argv)
+    """``main.py``: parse the flags (``sys.argv`` if ``argv`` is None) and train."""
+    return run(parse_config(argv))
+
+
+def run(config: TrainConfig) -> int:
+    """Train as ``config`` says into a new run folder; the exit status (130: interrupted)."""
     check_device(config.device)
     if config.q_network.startswith("bitwise") and config.env != "bit_flip":
         fail(f"argument --q_network: {config.q_network} scores one action per bit; "

@@ -51,7 +51,7 @@ RUN_MAIN = "import sys; from research.network_study import main_py; sys.exit(mai
 def main_py() -> int:
     """``main.py`` with the research networks too, for ``RUN_MAIN``: its flags are parsed with
     ``--q_network`` set aside, so any key of ``research.q_networks.Q_NETWORKS`` passes, and the
-    trainer's table of networks is widened to build it."""
+    table of networks that the trainer builds from is widened with them."""
     import dataclasses
     import signal
 
@@ -60,18 +60,16 @@ def main_py() -> int:
     import q_network
     from research import q_networks
 
-    def parse_config(argv: list[str] | None = None) -> config.TrainConfig:
-        argv = list(sys.argv[1:] if argv is None else argv)
-        if "--q_network" not in argv:
-            return config.parse_config(argv)
+    argv = sys.argv[1:]
+    if "--q_network" in argv:
         at = argv.index("--q_network")
-        rest = config.parse_config(argv[:at] + argv[at + 2:])
-        return dataclasses.replace(rest, q_network=argv[at + 1])
-
+        run_config = dataclasses.replace(config.parse_config(argv[:at] + argv[at + 2:]),
+                                         q_network=argv[at + 1])
+    else:
+        run_config = config.parse_config(argv)
     q_network.Q_NETWORKS.update(q_networks.VARIANTS)
-    main.parse_config = parse_config
     signal.signal(signal.SIGTERM, main.stop_like_ctrl_c)
-    return main.main()
+    return main.run(run_config)
 
 
 def load_average() -> float:
