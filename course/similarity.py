@@ -159,17 +159,24 @@ def write_csv(path: Path, pairs: list[Pair]) -> None:
         writer.writerows(_row(rank, pair) for rank, pair in enumerate(pairs, 1))
 
 
+def count(number: int, noun: str) -> str:
+    """``1 pair``, ``3 pairs``."""
+    return f"{number} {noun}" + ("" if number == 1 else "s")
+
+
 def markdown(out: Path, pairs: list[Pair], students: int, threshold: float, csv_name: str) -> str:
     """The report: what was compared, what it cannot catch, the pairs at or above the threshold."""
     shown = [pair for pair in pairs if pair.combined >= threshold]
     lines = [
         f"# Similarity of the submissions in `{out}`",
         "",
-        f"{students} submissions, {len(pairs)} pairs, compared with copydetect (noise threshold "
-        f"{NOISE_THRESHOLD}) with the starters in `{DIFFS}/{STARTER_FOLDER}/` as boilerplate. "
+        f"{count(students, 'submission')}, {count(len(pairs), 'pair')}, compared with "
+        f"copydetect (noise threshold {NOISE_THRESHOLD}) with the starters in "
+        f"`{DIFFS}/{STARTER_FOLDER}/` as boilerplate. "
         f"Scores run from 0 (no own code shared) to 1 (a verbatim copy); `a_in_b` is the "
-        f"fraction of A's own code found in B. The {len(shown)} pairs with a combined score of "
-        f"at least {threshold:g} are below, most similar first; `{csv_name}` has every pair.",
+        f"fraction of A's own code found in B. The {count(len(shown), 'pair')} with a combined "
+        f"score of at least {threshold:g} are below, most similar first; `{csv_name}` has "
+        "every pair.",
         "",
         LIMITS.format(k=NOISE_THRESHOLD),
     ]
@@ -214,8 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m course.similarity: error: {error}", file=sys.stderr)
         return 1
     top = f"; most similar: {pairs[0].a} and {pairs[0].b}, {pairs[0].combined:.2f}"
-    print(f"compared {len(pairs)} pairs of {len(submissions)} submissions{top}\n"
-          f"wrote {report} and {table}")
+    print(f"compared {count(len(pairs), 'pair')} of {count(len(submissions), 'submission')}"
+          f"{top}\nwrote {report} and {table}")
     return 0
 
 
