@@ -1,7 +1,8 @@
 """Find the student's ``trainer.py`` and ``run_episode.py`` in a zip or a folder.
 
 Students zip what they like: the two files alone, the whole handout folder, a folder inside the
-zip, a ``__MACOSX`` copy of everything. Only files named exactly ``trainer.py`` and
+zip, a ``__MACOSX`` copy of everything; a folder whose only source is one zip (a zip uploaded
+as a file) is graded from that zip. Only files named exactly ``trainer.py`` and
 ``run_episode.py`` count; where there are several, the shallowest wins (then the first in
 alphabetical order) and a note says which. Nothing is extracted: the chosen files are read
 straight from the zip, so paths inside it cannot point anywhere else.
@@ -104,6 +105,15 @@ def _from_folder(path: Path, submission: Submission) -> None:
         submission.chosen[name] = chosen
 
 
+def _zips_alone_in(folder: Path) -> list[Path]:
+    """The zips at the top of ``folder``, where no file of its tree is a student file."""
+    for _, _, files in os.walk(folder):
+        if any(name in STUDENT_FILES for name in files):
+            return []
+    return sorted(entry for entry in folder.iterdir() if entry.suffix.lower() == ".zip"
+                  and not entry.is_symlink() and entry.is_file() and zipfile.is_zipfile(entry))
+
+
 def source_problem(name: str, data: bytes) -> str | None:
     """Why a submitted file is not graded, or None: Python must read it as the UTF-8 text that
     the diffs show. A PEP 263 coding comment naming another encoding (utf-7 can hide code in
@@ -128,7 +138,13 @@ def find_submission(path: Path) -> Submission:
     """The student's two files in ``path`` (a zip or a folder), with notes on what was chosen."""
     submission = Submission()
     if path.is_dir():
-        _from_folder(path, submission)
+        zips = _zips_alone_in(path)
+        if len(zips) == 1:  # a zip uploaded inside the submission: grade what it holds
+            submission.notes.append(f"graded the files in {zips[0].name}, the one zip in the "
+                                    "submission")
+            _from_zip(zips[0], submission)
+        else:
+            _from_folder(path, submission)
     elif path.is_file() and zipfile.is_zipfile(path):
         _from_zip(path, submission)
     elif path.exists():

@@ -186,6 +186,27 @@ def test_the_shallowest_copy_of_each_file_is_graded_and_named(tmp_path):
     assert find_submission(tmp_path / "missing.zip").problem
 
 
+def test_a_folder_holding_only_one_zip_is_graded_from_the_zip(tmp_path):
+    folder = tmp_path / "alice"
+    folder.mkdir()
+    (folder / "README.txt").write_text("my submission")
+    with zipfile.ZipFile(folder / "hw3.zip", "w") as out:
+        out.writestr("hw3/trainer.py", "new")
+        out.writestr("hw3/run_episode.py", "episode")
+    submission = find_submission(folder)
+    assert submission.files == {"trainer.py": b"new", "run_episode.py": b"episode"}
+    assert any("hw3.zip" in note for note in submission.notes)
+
+
+def test_a_zip_beside_the_student_files_is_ignored(tmp_path):
+    folder = tmp_path / "alice"
+    folder.mkdir()
+    (folder / "trainer.py").write_text("loose")
+    with zipfile.ZipFile(folder / "old.zip", "w") as out:
+        out.writestr("trainer.py", "zipped")
+    assert find_submission(folder).files == {"trainer.py": b"loose"}
+
+
 def test_a_folder_of_submissions_gives_one_result_each_and_a_csv(tmp_path):
     folder = tmp_path / "submissions"
     write_submission(folder / "alice", reference_files())
