@@ -73,7 +73,7 @@ def grading_table(points: dict[str, dict[str, Any]], time_limits_s: dict[str, fl
         f"| **all** | **{grand_total:g}** | **{grand_hidden:g}** |",
         "",
         f"The grader runs your code with time limits ({limits}) and a memory limit of "
-        f"{memory_mb / 1024:g} GB.",
+        f"{memory_mb / 1024:g} GB (less where the grading machine has less).",
     ])
 
 
