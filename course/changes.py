@@ -97,7 +97,9 @@ def _what(node: ast.stmt) -> str:
     if isinstance(node, ast.ClassDef):
         return f"class {node.name}"
     text = ast.unparse(node).splitlines()[0]
-    return text if len(text) <= 60 else text[:57] + "..."
+    text = text if len(text) <= 60 else text[:57] + "..."
+    # A bare call reads like a function's name: say it is one that runs at import.
+    return f"the call {text}" if isinstance(node, ast.Expr) else text
 
 
 def _lines(node: ast.stmt) -> tuple[int, int]:

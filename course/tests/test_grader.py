@@ -313,6 +313,16 @@ def test_added_helpers_and_module_level_names_are_not_changes_to_given_code(tmp_
     assert "Changes outside the TODO regions" not in note and "not graded" not in note
 
 
+def test_a_call_added_at_module_level_is_named_as_a_call_beside_its_helper():
+    from course.changes import changes_outside_regions
+
+    starter = starter_files()["trainer.py"]
+    changes = changes_outside_regions(starter,
+                                      starter + "\n\ndef _setup():\n    pass\n\n\n_setup()\n")
+    assert [(str(change).split(" (")[0], change.given) for change in changes] == \
+        [("_setup() added", False), ("the call _setup() added", True)]
+
+
 def test_an_added_statement_that_rebinds_a_given_name_is_a_change(tmp_path):
     files = reference_files()
     files["trainer.py"] += "\n\nReplayBuffer = list\n"
