@@ -184,7 +184,16 @@ class Slots:
         os.close(fd)
 
 
-SLOTS = Slots(Path(tempfile.gettempdir()) / f"course-grader-slots-{os.geteuid()}")
+def slots_folder() -> Path:
+    """The one folder of slot locks on this machine, whatever ``TMPDIR`` says: two graders with
+    different temporary folders must still see each other's locks, or they would share a uid and
+    each one's sweep would kill the other's child."""
+    if os.geteuid() == 0 and os.path.isdir("/run"):
+        return Path("/run/course-grader-slots")
+    return Path(f"/tmp/course-grader-slots-{os.geteuid()}")  # no sandbox uids without root
+
+
+SLOTS = Slots(slots_folder())
 
 
 def sandbox_uid(slot: int) -> int:
@@ -209,6 +218,41 @@ def python_folders() -> list[str]:
     if site.ENABLE_USER_SITE and os.path.isdir(site.getusersitepackages()):
         folders.add(site.getusersitepackages())
     return sorted(folder for folder in folders if os.path.isdir(folder))
+
+
+def unreachable_by_others(paths: list[str]) -> list[str]:
+    """For each of ``paths`` that a user with no claim on it (not owner, not in its group, as the
+    sandbox users are) could not reach: one line naming the folder or file that stops it.
+
+    Symbolic links are followed, since a venv's ``python`` is a link to the real interpreter."""
+    problems = []
+    for path in paths:
+        for target in dict.fromkeys([os.path.abspath(path), os.path.realpath(path)]):
+            blocker = _first_closed(target)
+            if blocker:
+                problems.append(f"{path}: {blocker}")
+                break
+    return problems
+
+
+def _first_closed(target: str) -> str | None:
+    parts = Path(target).parts
+    for depth in range(1, len(parts)):
+        folder = os.path.join(*parts[:depth])
+        try:
+            mode = os.stat(folder).st_mode
+        except OSError:
+            return f"{folder} cannot be read"
+        if not mode & 0o001:
+            return f"{folder} is closed to other users (mode {mode & 0o777:04o})"
+    try:
+        mode = os.stat(target).st_mode
+    except OSError:
+        return None  # nothing there to reach
+    needed = 0o005 if os.path.isdir(target) else 0o004
+    if mode & needed != needed:
+        return f"{target} cannot be read by other users (mode {mode & 0o777:04o})"
+    return None
 
 
 def child_environment(isolation: Isolation, workspace: str, tmp: str) -> dict[str, str]:
@@ -396,6 +440,20 @@ def readable_by(uid: int, paths: list[Path]) -> list[str]:
         raise IsolationUnavailable("the sandbox user cannot run Python "
                                    f"({done.stderr.strip()[-300:]})")
     return done.stdout.split()
+
+
+def check_reachable(isolation: Isolation) -> None:
+    """In ``user`` mode, refuse before grading when a sandbox user could not run this Python,
+    import its packages or enter the workspaces' folder: every child would fail."""
+    if isolation.mode != "user":
+        return  # a namespace sandbox binds them into the child's view; "none" runs as the grader
+    needed = [sys.executable, *python_folders(), tempfile.gettempdir()]
+    problems = unreachable_by_others(needed)
+    if problems:
+        raise IsolationUnavailable(
+            f"the sandbox user cannot reach what student code needs ({problems[0]}): grade with "
+            "a Python and a venv that every user can enter (not under a private home folder), "
+            "with TMPDIR a folder every user can enter")
 
 
 def check_protected(isolation: Isolation, paths: list[Path]) -> None:

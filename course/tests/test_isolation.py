@@ -77,37 +77,39 @@ def test_a_namespace_sandbox_hides_the_grader_and_has_no_capabilities(tmp_path, 
         assert uid == 0
 
 
-def test_user_mode_refuses_while_the_sandbox_user_could_read_the_grader(tmp_path):
-    # /work's checkout is readable by every user: without namespaces nothing would hide it.
-    with pytest.raises(isolation.IsolationUnavailable):
-        grade_submission(submission(tmp_path / "s"), only=["final.copies"], isolation_="user")
+def test_user_mode_says_in_one_line_which_folder_keeps_the_sandbox_user_from_python(
+        tmp_path, open_tmp_path, reachable_python):
+    # A venv in a 0700 folder, as in a clone under a private home folder: no child could start.
+    private = open_tmp_path / "home"
+    private.mkdir(mode=0o700)
+    (private / "venv").symlink_to(Path(reachable_python).parent.parent)
+    done = subprocess.run(
+        [str(private / "venv" / "bin" / "python"), "-m", "course.grade",
+         str(submission(tmp_path / "s")), "--isolation", "user", "--only", "final.copies",
+         "--out", str(tmp_path / "results.json")],
+        cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert f"{private} is closed to other users (mode 0700)" in lines[0]
+    assert "every user can enter" in lines[0]
+    assert not (tmp_path / "results.json").exists()  # said before grading anything
 
 
-def test_user_mode_grades_in_the_autograder_layout_as_a_sandbox_user(tmp_path):
+def test_user_mode_grades_in_the_autograder_layout_as_a_sandbox_user(open_tmp_path,
+                                                                    reachable_python):
     """As on Gradescope without namespaces: run_autograder makes the grader root's alone."""
-    python_folders = [Path(p) for p in isolation.python_folders()]
-    # This machine's Python may sit under /root (0700): let other users pass through to it.
-    opened = [p for p in (Path("/root"),) if any(str(f).startswith("/root/") for f in
-                                                 python_folders)]
-    modes = {p: p.stat().st_mode & 0o7777 for p in opened}
-    root = tmp_path / "autograder"
-    zip_path = make_autograder.build(tmp_path / "autograder.zip")
+    root = open_tmp_path / "autograder"
+    zip_path = make_autograder.build(open_tmp_path / "autograder.zip")
     with zipfile.ZipFile(zip_path) as archive:
         archive.extractall(root / "source")
     os.chmod(root / "source" / "run_autograder", 0o755)
     submission(root / "submission", SEE, grader_root=root / "source")
-    for folder in (tmp_path, root):
-        os.chmod(folder, 0o755)
-    try:
-        for path in opened:
-            os.chmod(path, modes[path] | 0o011)
-        done = subprocess.run(
-            ["bash", str(root / "source" / "run_autograder")], capture_output=True, text=True,
-            timeout=300, env={**os.environ, "AUTOGRADER_ROOT": str(root), "PYTHON": sys.executable,
-                              "GRADER_ARGS": "--only final.copies --isolation user"})
-    finally:
-        for path, mode in modes.items():
-            os.chmod(path, mode)
+    os.chmod(root, 0o755)  # open to all, so only run_autograder's modes protect what is in it
+    done = subprocess.run(
+        ["bash", str(root / "source" / "run_autograder")], capture_output=True, text=True,
+        timeout=300, env={**os.environ, "AUTOGRADER_ROOT": str(root), "PYTHON": reachable_python,
+                          "GRADER_ARGS": "--only final.copies --isolation user"})
     results = json.loads((root / "results" / "results.json").read_text())
     assert done.returncode == 0, done.stderr
     tests = {test["name"]: test for test in results["tests"]}
@@ -124,15 +126,35 @@ def test_no_isolation_is_named_in_the_report(tmp_path):
     assert any(note.startswith("WARNING: NOT ISOLATED") for note in grading.notes)
 
 
-def test_two_graders_never_hold_the_same_sandbox_slot():
+def test_two_graders_never_hold_the_same_sandbox_slot(tmp_path):
     held = isolation.SLOTS.take()
-    try:
+    try:  # the other grader has a temporary folder of its own: the slots are the machine's
         other = subprocess.run(
             [sys.executable, "-c", "from course import isolation; print(isolation.SLOTS.take())"],
-            cwd=REPO, capture_output=True, text=True, timeout=60)
-        assert int(other.stdout) != held
+            cwd=REPO, capture_output=True, text=True, timeout=60,
+            env={**os.environ, "TMPDIR": str(tmp_path)})
+        assert int(other.stdout) != held, other.stderr
     finally:
         isolation.SLOTS.give_back(held)
+
+
+def test_two_graders_with_their_own_temporary_folders_both_grade_the_reference_fully(tmp_path):
+    # Side by side, each sweeping its children's uids: neither may kill the other's children.
+    folder = submission(tmp_path / "s")
+    graders = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        graders.append(subprocess.Popen(
+            [sys.executable, "-m", "course.grade", str(folder), "--jobs", "2",
+             "--out", str(tmp_path / name / "results.json")],
+            cwd=REPO, env={**os.environ, "TMPDIR": str(tmp_path / name)},
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+    for grader in graders:
+        assert grader.wait(timeout=900) == 0, grader.stderr.read()
+    for name in ("a", "b"):
+        results = json.loads((tmp_path / name / "results.json").read_text())
+        failed = [t["name"] for t in results["tests"] if t["score"] != t["max_score"]]
+        assert failed == [] and sum(t["score"] for t in results["tests"]) == 100, failed
 
 
 def new_namespace_name() -> str:
