@@ -333,6 +333,7 @@ def grade_submission(
     deadline = Deadline(deadline_s, start)
     if isinstance(isolation_, str):
         isolation_ = isolation.choose(isolation_)
+    isolation.check_reachable(isolation_)
     isolation.check_protected(isolation_, [root, Path(path), *protected])
     import_trusted_modules(root)
     groups, tests = build_suite()
@@ -610,6 +611,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give a submission (or --list)")
     try:
         chosen = isolation.choose(args.isolation)
+        isolation.check_reachable(chosen)
     except IsolationUnavailable as problem:
         print(f"python -m course.grade: error: {problem}", file=sys.stderr)
         return 2

@@ -594,17 +594,18 @@ def test_student_code_cannot_reach_the_graders_network(grader, starter):
 
 # --- 10. user isolation on a grader its sandbox user can read -------------------------------------
 
-def test_user_isolation_refuses_a_grader_its_sandbox_user_can_read(tmp_path):
-    out = tmp_path / "results.json"
-    run = run_command([PYTHON, "-m", "course.grade", ".", "--isolation", "user", "--only",
-                       "final.copies", "--out", str(out)], cwd=REPO,
+def test_user_isolation_refuses_a_grader_its_sandbox_user_can_read(grader, open_tmp_path,
+                                                                  reachable_python):
+    root = open_tmp_path / "grader"  # a copy of the grader that every user can read
+    shutil.copytree(grader.root, root)
+    out = open_tmp_path / "results.json"
+    run = run_command([reachable_python, "-m", "course.grade", ".", "--isolation", "user",
+                       "--only", "final.copies", "--out", str(out)], cwd=root,
                       env=dict(os.environ, PYTHONDONTWRITEBYTECODE="1"))
     assert run.returncode != 0
     lines = [line for line in run.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, run.stderr
-    assert "sandbox user can read" in lines[0] or "cannot run Python" in lines[0], lines[0]
-    if "can read" in lines[0]:
-        assert str(REPO) in lines[0]
+    assert "sandbox user can read" in lines[0] and str(root) in lines[0], lines[0]
     if out.exists():  # the grader's failure is reported, and no test was graded
         results = json.loads(out.read_text())
         assert results["tests"] == [] and results["score"] == 0
