@@ -39,7 +39,30 @@ from pathlib import Path
 MODES = ("namespaces", "user-namespaces", "user", "none")
 SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same
 MAX_SLOTS = 64
-TMPFS_MB = 256  # the child's root folder and /tmp, in memory
+
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Every limit a child gets besides its wall time and address space (``grade.py``'s
+    ``--time-limit`` and ``--memory-limit-mb``), in one place; the messages name them."""
+
+    # RLIMIT_NPROC of the sandbox uid, in every mode that drops the user: its processes and
+    # threads together (the reference's children peak at about PROCESSES_MEASURED tasks).
+    processes: int = 256
+    file_mb: int = 256  # RLIMIT_FSIZE: the largest file the child may write (probe.apply_limits)
+    # What the sandbox user may hold on disk at once: its workspace, its tmp, and in ``user`` mode
+    # what it owns in /tmp, /var/tmp and /dev/shm and its open deleted files; run_probes' watchdog
+    # kills the child past it, checking every disk_poll_s.
+    disk_mb: int = 512
+    disk_poll_s: float = 0.2
+    tmpfs_mb: int = 256  # the namespace sandbox's root folder and /tmp, in memory
+    shm_mb: int = 64  # the namespace sandbox's /dev/shm, in memory
+
+
+LIMITS = Limits()
+PROCESSES_MEASURED = 3  # tasks of the sandbox uids, the whole reference graded (namespaces)
+TMPFS_MB = LIMITS.tmpfs_mb  # the child's root folder and /tmp, in memory
 UNSHARE = ("--mount", "--pid", "--net", "--ipc", "--uts")
 LAUNCHER = Path(__file__).resolve().parent / "launcher.py"
 # Variables of the grader's environment that the child may see (the rest may be secrets).
@@ -236,9 +259,11 @@ def plan(isolation: Isolation, *, root: Path, probe_folder: Path, workspace: Pat
     """What ``launcher.py`` builds for a child in a namespace sandbox."""
     uid = sandbox_uid(slot) if isolation.drops_user else None
     return {
-        "view": True, "root": str(root), "tmpfs_mb": TMPFS_MB, "read_only": python_folders(),
-        "probe_folder": str(probe_folder), "workspace": str(workspace),
-        "uid": uid, "gid": uid, "python": sys.executable, "python_flags": [],
+        "view": True, "root": str(root), "tmpfs_mb": LIMITS.tmpfs_mb, "shm_mb": LIMITS.shm_mb,
+        "read_only": python_folders(), "probe_folder": str(probe_folder),
+        "workspace": str(workspace), "uid": uid, "gid": uid,
+        "processes": LIMITS.processes if uid is not None else None,
+        "python": sys.executable, "python_flags": [],
         "environment": child_environment(isolation, "/workspace", "/tmp"),
     }
 
@@ -248,7 +273,8 @@ def user_plan(*, probe: Path, workspace: Path, tmp: Path, slot: int) -> dict:
     user, and no sockets but local ones (a seccomp filter), since there is no network namespace."""
     uid = sandbox_uid(slot)
     return {"view": False, "probe": str(probe), "workspace": str(workspace), "uid": uid,
-            "gid": uid, "python": sys.executable, "python_flags": [],
+            "gid": uid, "processes": LIMITS.processes, "python": sys.executable,
+            "python_flags": [],
             "environment": child_environment(Isolation("user"), str(workspace), str(tmp))}
 
 

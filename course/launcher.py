@@ -101,7 +101,8 @@ def build_root(plan: dict) -> str:
                          ("stdout", "/proc/self/fd/1"), ("stderr", "/proc/self/fd/2")):
         os.symlink(target, root + f"/dev/{name}")
     os.makedirs(root + "/dev/shm")
-    mount("tmpfs", root + "/dev/shm", "tmpfs", MS_NOSUID | MS_NODEV, "size=64m,mode=1777")
+    mount("tmpfs", root + "/dev/shm", "tmpfs", MS_NOSUID | MS_NODEV,
+          f"size={plan.get('shm_mb', 64)}m,mode=1777")
     os.makedirs(root + "/proc")
     mount("proc", root + "/proc", "proc", MS_NOSUID | MS_NODEV | MS_NOEXEC)
     # The root tmpfs read-only; /tmp, /dev/shm and the workspace are mounts of their own.
@@ -119,8 +120,20 @@ def enter(root: str) -> None:
     os.chdir("/")
 
 
+def limit_processes(plan: dict) -> None:
+    """Before the user is dropped: at most ``processes`` processes and threads of the sandbox
+    uid (a fork bomb stops there), and no POSIX message queue, which outlives its process and no
+    sweep could find (RLIMIT_MSGQUEUE counts the uid's queues' bytes; 0 allows none)."""
+    import resource
+
+    if plan.get("processes") is not None:
+        resource.setrlimit(resource.RLIMIT_NPROC, (plan["processes"], plan["processes"]))
+    resource.setrlimit(resource.RLIMIT_MSGQUEUE, (0, 0))
+
+
 def drop_privileges(plan: dict) -> None:
     if plan.get("uid") is not None:
+        limit_processes(plan)
         os.setgroups([])
         os.setresgid(plan["gid"], plan["gid"], plan["gid"])
         os.setresuid(plan["uid"], plan["uid"], plan["uid"])

@@ -77,8 +77,10 @@ MAX_DEPTH = 6
 MAX_STEPS = 10_000  # env steps in one probe before the env refuses (an endless loop of steps)
 
 
-def apply_limits(memory_limit_mb: int) -> None:
-    """Cap this process's address space and file sizes before any student code runs."""
+def apply_limits(memory_limit_mb: int, file_limit_mb: int = 256) -> None:
+    """Cap this process's address space and file sizes before any student code runs (the
+    limits are the grader's, ``isolation.LIMITS``; a file past its limit fails with EFBIG, since
+    Python ignores SIGXFSZ)."""
     try:
         import resource
     except ImportError:  # not on POSIX: no limits beyond the grader's timeout
@@ -86,7 +88,7 @@ def apply_limits(memory_limit_mb: int) -> None:
     limit = memory_limit_mb * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-    file_limit = 256 * 1024 * 1024
+    file_limit = file_limit_mb * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_FSIZE, (file_limit, file_limit))
     try:  # when a container runs out of memory, its kernel kills this process, not the grader
         with open("/proc/self/oom_score_adj", "w") as adjust:
@@ -702,7 +704,7 @@ def main() -> None:
     sys.argv = [""]
     records_fd = hide_records(request.pop("records_fd"))
     token = request.pop("token")
-    apply_limits(request["memory_limit_mb"])
+    apply_limits(request["memory_limit_mb"], request["file_limit_mb"])
 
     def emit(record: dict[str, Any]) -> None:
         os.write(records_fd, (json.dumps({**record, "token": token}) + "\n").encode("utf-8"))

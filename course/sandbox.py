@@ -183,6 +183,7 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
             if isolation_.uses_namespaces:
                 isolation.prepare_workspace(isolation_, workspace, slot)
             request = {"probes": probes, "memory_limit_mb": memory_limit_mb, "token": token,
+                       "file_limit_mb": isolation.LIMITS.file_mb,
                        "records_fd": records.fileno(), "starters": starters or {}}
             start = time.monotonic()
             process = _start(isolation_, Path(private), workspace, slot, records.fileno())
