@@ -381,10 +381,54 @@ def sweep(uid: int | None, namespace: str | None, timeout_s: float = 10.0) -> li
         time.sleep(0.02)
 
 
+SHARED_SCRATCH = ("/tmp", "/var/tmp", "/dev/shm")
+IPC_RMID = 0
+# /proc/sysvipc's tables: the id column, and the system call that removes such an object.
+SYSV_IPC = {"shm": ("shmid", "shmctl"), "sem": ("semid", "semctl"), "msg": ("msqid", "msgctl")}
+
+
+def sysv_ipc_of(uid: int) -> list[tuple[str, int]]:
+    """(kind, id) of every SysV shared memory segment, semaphore set and message queue that
+    ``uid`` owns or created (an owner can hand an object to another uid; its creator stays)."""
+    found = []
+    for kind, (id_column, _) in SYSV_IPC.items():
+        try:
+            header, *rows = Path(f"/proc/sysvipc/{kind}").read_text().splitlines()
+        except (OSError, ValueError):
+            continue
+        columns = header.split()
+        for row in rows:
+            values = dict(zip(columns, row.split(), strict=False))
+            try:
+                if uid in (int(values["uid"]), int(values["cuid"])):
+                    found.append((kind, int(values[id_column])))
+            except (KeyError, ValueError):
+                continue
+    return found
+
+
+def remove_ipc_of(uid: int) -> list[tuple[str, int]]:
+    """Remove the SysV IPC objects of ``uid`` (``user`` mode has no IPC namespace, so they
+    outlive the child and could carry its data to the next one); returns those that remain."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    for kind, number in sysv_ipc_of(uid):
+        call = getattr(libc, SYSV_IPC[kind][1])
+        if kind == "sem":
+            call(number, 0, IPC_RMID, None)
+        else:
+            call(number, IPC_RMID, None)
+    return sysv_ipc_of(uid)
+
+
 def remove_files_of(uid: int) -> None:
-    """Delete what the sandbox user left in the machine's shared scratch folders (``user`` mode;
-    in a namespace sandbox they were private and are gone already)."""
-    for folder in ("/tmp", "/var/tmp", "/dev/shm"):
+    """Delete what the sandbox user left in the machine's shared scratch folders and its SysV
+    IPC objects (``user`` mode; in a namespace sandbox they were private and are gone already).
+    POSIX shared memory and semaphores are files of /dev/shm; POSIX message queues the launcher
+    forbids (RLIMIT_MSGQUEUE 0)."""
+    remove_ipc_of(uid)
+    for folder in SHARED_SCRATCH:
         try:
             entries = list(os.scandir(folder))
         except OSError:
