@@ -24,6 +24,7 @@ rows, refusing to mix grader versions in one scores.csv (``course/term.py``).
 from __future__ import annotations
 
 import argparse
+import errno
 import fnmatch
 import functools
 import importlib
@@ -170,10 +171,27 @@ class Deadline:
 
 # --- turning what came back into verdicts ---------------------------------------------------------
 
+def disk_message(errno_: int | None) -> str | None:
+    """The one line for an error of a full disk or of too large a file, naming the limit."""
+    limits = isolation.LIMITS
+    if errno_ == errno.EFBIG:
+        return (f"a file your code wrote grew past {limits.file_mb} MB, the largest file the "
+                "grader allows (File too large)")
+    if errno_ == errno.ENOSPC:
+        return (f"the disk ran full (No space left on device): your code may hold "
+                f"{limits.disk_mb} MB on disk, workspace and temporary files together")
+    return None
+
+
 def error_message(record: dict[str, Any], run: ChildRun) -> str:
     error = record["error"]
     kind, message, where = error["type"], error["message"], error.get("where")
     at = f" ({where})" if where else ""
+    disk = disk_message(error.get("errno"))
+    if disk:
+        module = f"importing {record['module']}.py failed: " if record.get("phase") == "import" \
+            else ""
+        return f"{module}{disk}{at}"
     if record.get("phase") == "import":
         text = f"importing {record['module']}.py failed: {kind}: {message}{at}"
         if error.get("text"):
@@ -204,6 +222,8 @@ def missing_message(probe_id: str, run: ChildRun) -> str:
                 f"records of the process running your code at {run.rejected}; code must not "
                 "write to the grader's channels")
     running = next((p for p in reversed(run.started) if p not in run.records), probe_id)
+    if run.stopped:
+        return f"stopped in probe {running}: {run.stopped}"
     if run.timed_out:
         return (f"timed out: your code was still running after {run.time_limit_s:.0f} s "
                 f"(in probe {running}); is there a loop that never ends?")

@@ -445,6 +445,59 @@ def remove_files_of(uid: int) -> None:
                 pass
 
 
+def _allocated(info: os.stat_result, seen: set[tuple[int, int]]) -> int:
+    key = (info.st_dev, info.st_ino)
+    if key in seen:  # a hard link, or a file found twice
+        return 0
+    seen.add(key)
+    return info.st_blocks * 512
+
+
+def _tree_bytes(folder: str, uid: int | None, seen: set[tuple[int, int]]) -> int:
+    """Bytes of the files under ``folder`` that ``uid`` owns (any owner's when None), in the
+    folders that ``uid`` may enter: its own and those every user may pass through."""
+    total = 0
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return 0
+    for entry in entries:
+        try:
+            info = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        if entry.is_dir(follow_symlinks=False):
+            if uid is None or info.st_uid == uid or info.st_mode & 0o001:
+                total += _tree_bytes(entry.path, uid, seen)
+        elif uid is None or info.st_uid == uid:
+            total += _allocated(info, seen)
+    return total
+
+
+def disk_bytes(workspace: Path, uid: int | None, namespace: str | None, *, shared: bool,
+               excluded: set[tuple[int, int]] = frozenset()) -> int:
+    """What a child holds on disk now: its workspace (its tmp included), with ``shared`` (``user``
+    mode) what its uid owns in the machine's scratch folders, and the deleted files its processes
+    keep open (but ``excluded``, (device, inode) of the grader's own, e.g. the records)."""
+    seen = set(excluded)
+    total = _tree_bytes(str(workspace), None, seen)
+    if shared and uid is not None:
+        total += sum(_tree_bytes(folder, uid, seen) for folder in SHARED_SCRATCH)
+    for pid in leftovers(uid, namespace):
+        try:
+            descriptors = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for descriptor in descriptors:
+            try:
+                info = os.stat(f"/proc/{pid}/fd/{descriptor}")
+            except OSError:
+                continue
+            if info.st_nlink == 0 and (info.st_mode & 0o170000) == 0o100000:  # deleted files
+                total += _allocated(info, seen)
+    return total
+
+
 def readable_by(uid: int, paths: list[Path]) -> list[str]:
     """Which of ``paths`` the user ``uid`` can list or read (checked as that user)."""
     probe = ("import os, sys\n"

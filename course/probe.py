@@ -192,6 +192,8 @@ def describe_error(error: BaseException, function: Any = None) -> dict[str, Any]
         "where": (f"{Path(frames[-1].filename).name}, line {frames[-1].lineno}, in "
                   f"{frames[-1].name}") if frames else None,
     }
+    if isinstance(error, OSError) and error.errno is not None:
+        described["errno"] = error.errno  # a full disk or too large a file has its own message
     if isinstance(error, SyntaxError):
         described["where"] = f"{Path(error.filename or '?').name}, line {error.lineno}"
         described["text"] = (error.text or "").strip()[:200]

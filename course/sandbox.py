@@ -57,6 +57,7 @@ class ChildRun:
     time_limit_s: float = 0.0
     memory_limit_mb: int = 0
     rejected: str | None = None  # why records stopped being accepted (out of order, forged)
+    stopped: str | None = None  # which limit the grader stopped the child at (its disk)
     not_run: str | None = None  # why the child was never started (the total deadline)
 
 
@@ -118,6 +119,34 @@ def accept_records(lines: list[bytes], probe_ids: list[str], token: str, run: Ch
             record.pop("token")
             run.records[probe_id] = record
             open_probe = None
+
+
+class _DiskWatchdog(threading.Thread):
+    """Kills the child once it holds more than ``LIMITS.disk_mb`` on disk (``user`` mode has no
+    mount to bound its workspace and the machine's /tmp; a namespace sandbox's /tmp is a tmpfs of
+    its own, and its workspace is watched here too), and says so in ``run.stopped``."""
+
+    def __init__(self, run: ChildRun, process: subprocess.Popen, workspace: Path,
+                 uid: int | None, namespace: str | None, shared: bool,
+                 excluded: set[tuple[int, int]]) -> None:
+        super().__init__(daemon=True)
+        self.run_, self.process, self.workspace = run, process, workspace
+        self.uid, self.namespace, self.shared, self.excluded = uid, namespace, shared, excluded
+        self.done = threading.Event()
+
+    def run(self) -> None:
+        limit = isolation.LIMITS.disk_mb * 1024 * 1024
+        while not self.done.wait(isolation.LIMITS.disk_poll_s):
+            used = isolation.disk_bytes(self.workspace, self.uid, self.namespace,
+                                        shared=self.shared, excluded=self.excluded)
+            if used > limit:
+                self.run_.stopped = (
+                    f"your code had more than {isolation.LIMITS.disk_mb} MB on disk (the disk "
+                    "limit, for the workspace and temporary files together); does it write "
+                    "files in a loop?")
+                _kill_group(self.process)
+                isolation.sweep(self.uid, self.namespace)
+                return
 
 
 class SandboxFailed(Exception):
@@ -191,6 +220,12 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
                          if isolation_.uses_namespaces else None)
             reader = _CappedReader(process.stdout, OUTPUT_CAP)
             reader.start()
+            records_file = os.fstat(records.fileno())
+            watchdog = _DiskWatchdog(run, process, workspace, uid,
+                                     namespace.name if namespace else None,
+                                     shared=isolation_.mode == "user",
+                                     excluded={(records_file.st_dev, records_file.st_ino)})
+            watchdog.start()
             try:
                 process.stdin.write(json.dumps(request).encode("utf-8"))
                 process.stdin.close()
@@ -200,6 +235,8 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
                 run.returncode = process.wait(timeout=time_limit_s)
             except subprocess.TimeoutExpired:
                 run.timed_out = True
+            watchdog.done.set()
+            watchdog.join()
             # Also after a normal exit: nothing the student's code started may outlive it.
             _kill_group(process)
             if run.timed_out:
