@@ -487,10 +487,11 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
     # Each submission is graded by a grading process of its own, started fresh: nothing one
     # submission did can reach the grading of the next.
     spawn = multiprocessing.get_context("spawn")
+    protected = options.pop("protected", ())
     for entry in chosen:
         with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
             grading = pool.submit(grade_to_file, entry.path, out / entry.student / "results.json",
-                                  protected=[out, folder], **options).result()
+                                  protected=[out, folder, *protected], **options).result()
         term.write_diffs(out / term.DIFFS / entry.student, find_submission(entry.path).files,
                          starters)
         if grading is None:
@@ -606,6 +607,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="how student code is isolated (default: the strongest this machine "
                              "offers; see course/README.md); 'none' grades unisolated, with a "
                              "warning in every report")
+    parser.add_argument("--protect", action="append", type=Path, default=[], metavar="PATH",
+                        help="with --isolation user: refuse to grade unless the sandbox user "
+                             "cannot read PATH either (repeatable; run_autograder names every "
+                             "file of the autograder's root but the venv)")
     parser.add_argument("--deadline", type=float, default=None, metavar="SECONDS",
                         help="total time for grading one submission; tests whose turn comes "
                              "after it fail as not run (run_autograder sets it)")
@@ -637,7 +642,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"WARNING: {chosen.describe()}", file=sys.stderr)
     options = {"points_path": args.points, "only": args.only, "time_limit_s": args.time_limit,
                "memory_limit_mb": args.memory_limit_mb, "jobs": args.jobs,
-               "isolation_": chosen, "deadline_s": args.deadline}
+               "isolation_": chosen, "deadline_s": args.deadline,
+               "protected": [path.resolve() for path in args.protect]}
     if args.batch:
         if not args.submission.is_dir():
             parser.error(f"--batch needs a folder, got {args.submission}")
@@ -665,7 +671,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--changed-only, --regrade, --release and --allow-mixed-versions go with "
                      "--batch")
     out = args.out or Path("results.json")
-    grading = grade_to_file(args.submission, out, protected=[out.resolve()], **options)
+    options["protected"].append(out.resolve())
+    grading = grade_to_file(args.submission, out, **options)
     if grading is not None:
         print(report.table(grading))
         print()
