@@ -13,7 +13,12 @@ kept apart from the rest:
   tests' count, the grader's version, the diffs against the starter and what the code printed in
   hidden tests;
 * ``extra_data`` (which Gradescope keeps but does not show) holds the grader's version
-  (``course/version.py``), so staff can tell which release produced a result.
+  (``course/version.py``), so staff can tell which release produced a result;
+* every output is plain text, and says so (``output_format``, ``test_output_format`` and
+  ``test_name_format`` are ``"text"``; Gradescope's default for the top level would render it as
+  HTML), and the student's text in it (prints, exception messages, the diffs) is made inert
+  (``inert``): no terminal escape sequence and no control character but newline and tab, so a
+  print can neither hide nor forge a line.
 
 The summary counts public (visible) and hidden tests apart and never says that every test passed
 while a hidden one failed.
@@ -24,6 +29,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import tempfile
 import traceback
 from collections.abc import Sequence
@@ -37,6 +43,22 @@ PUBLIC = "visible"
 AFTER_PUBLISHED = "after_published"
 SUMMARY_NAME = "Summary: total, hidden tests, your changes (shown when grades are published)"
 MAX_OUTPUT_CHARS = 60_000  # of the top-level output (Gradescope shows it on the results page)
+TEXT_FORMAT = {"output_format": "text", "test_output_format": "text", "test_name_format": "text"}
+# Terminal escape sequences (CSI, OSC, DCS and the other string sequences, two-character ones),
+# then every control character but tab and newline, the C1 controls, and the Unicode characters
+# that reorder or break lines (bidirectional overrides and isolates, line and paragraph separators).
+_ESCAPES = re.compile(r"\x1b\[[0-?]*[ -/]*[@-~]|\x9b[0-?]*[ -/]*[@-~]"
+                      r"|[\x1b\x9d\x90\x98\x9e\x9f][\]PX^_][^\x07\x1b\x9c]*(?:\x07|\x1b\\|\x9c)?"
+                      r"|\x1b[ -/]*[0-~]")
+_CONTROLS = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u200e\u200f\u2028\u2029\u202a-\u202e"
+                       "\u2066-\u2069]")
+
+
+def inert(text: str) -> str:
+    """``text`` as plain text that shows what it says: escape sequences removed, a CRLF made a
+    newline, and any other control character removed (a lone carriage return included, which a
+    terminal would use to overwrite the line)."""
+    return _CONTROLS.sub("", _ESCAPES.sub("", text.replace("\r\n", "\n")))
 
 
 @dataclass
@@ -164,7 +186,7 @@ def table(grading: Grading) -> str:
         line = (f"{test.status.upper():7} {_points(test.score):>3}/{_points(test.max_score):<3} "
                 f"{where}  {test.name}")
         if test.status == "failed":
-            line += f"\n          {test.message.splitlines()[0][:160]}"
+            line += f"\n          {inert(test.message).splitlines()[0][:160]}"
         rows.append(line)
     return "\n".join(rows)
 
@@ -206,16 +228,17 @@ def results_json(grading: Grading) -> dict[str, Any]:
     return {
         "execution_time": round(grading.seconds, 1),
         "extra_data": dict(grading.version),
-        "output": top_level_output(grading),
+        **TEXT_FORMAT,
+        "output": inert(top_level_output(grading)),
         "output_visibility": "visible",
         "visibility": "visible",
         "stdout_visibility": "hidden",
         "tests": [
-            *({"name": t.name, "score": t.score, "max_score": t.max_score, "output": t.output(),
-               "visibility": t.visibility}
+            *({"name": t.name, "score": t.score, "max_score": t.max_score,
+               "output": inert(t.output()), "visibility": t.visibility}
               for t in grading.tests),
             {"name": SUMMARY_NAME, "score": 0, "max_score": 0,
-             "output": published_output(grading), "visibility": AFTER_PUBLISHED},
+             "output": inert(published_output(grading)), "visibility": AFTER_PUBLISHED},
         ],
     }
 
@@ -233,9 +256,10 @@ def internal_error_json(error: BaseException, seconds: float,
         "score": 0,
         "execution_time": round(seconds, 1),
         "extra_data": dict(version or {}),
-        "output": "The autograder itself failed while grading this submission; this is not a "
-                  "verdict on your code. Please tell the course staff.\n\n"
-                  f"Grader error: {type(error).__name__}: {error}\n\n{details[-6000:]}",
+        **TEXT_FORMAT,
+        "output": inert("The autograder itself failed while grading this submission; this is "
+                        "not a verdict on your code. Please tell the course staff.\n\n"
+                        f"Grader error: {type(error).__name__}: {error}\n\n{details[-6000:]}"),
         "visibility": "visible",
         "stdout_visibility": "hidden",
         "tests": [],
