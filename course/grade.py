@@ -105,9 +105,12 @@ def run_group(group: Group, probe_ids: frozenset[str], root: Path, files: dict[s
         workspace = Path(folder) / "workspace"
         workspace.mkdir()
         make_workspace(workspace, root, files)
-        run = run_probes(workspace, probes, time_limit_s=limit,
-                         memory_limit_mb=memory_limit_mb, starters=starters,
-                         isolation_=isolation_)
+        try:
+            run = run_probes(workspace, probes, time_limit_s=limit,
+                             memory_limit_mb=memory_limit_mb, starters=starters,
+                             isolation_=isolation_)
+        finally:  # however deep the child nested its folders (shutil.rmtree would recurse)
+            isolation.remove_tree(workspace)
     # The address-space limit is the child's own; a container's memory (768 MB on Gradescope's
     # smallest machine) may be the tighter one, and the messages name the one that applies.
     run.memory_limit_mb = min(memory_limit_mb, isolation.container_memory_mb() or memory_limit_mb)

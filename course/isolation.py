@@ -24,6 +24,7 @@ and of its uid is killed before the grader reads any result or file (``sweep``).
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import shutil
@@ -56,6 +57,7 @@ class Limits:
     # kills the child past it, checking every disk_poll_s.
     disk_mb: int = 512
     disk_poll_s: float = 0.2
+    folder_depth: int = 64  # folders nested deeper cannot be walked by path: the child is stopped
     tmpfs_mb: int = 256  # the namespace sandbox's root folder and /tmp, in memory
     shm_mb: int = 64  # the namespace sandbox's /dev/shm, in memory
 
@@ -438,11 +440,14 @@ def remove_files_of(uid: int) -> None:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
                 if entry.is_dir(follow_symlinks=False):
-                    shutil.rmtree(entry.path, ignore_errors=True)
+                    remove_tree(entry.path)
                 else:
                     os.unlink(entry.path)
             except OSError:
                 pass
+
+
+ENTRY_BYTES = 4096  # what an entry costs at least, so a flood of empty files is bounded too
 
 
 def _allocated(info: os.stat_result, seen: set[tuple[int, int]]) -> int:
@@ -450,28 +455,48 @@ def _allocated(info: os.stat_result, seen: set[tuple[int, int]]) -> int:
     if key in seen:  # a hard link, or a file found twice
         return 0
     seen.add(key)
-    return info.st_blocks * 512
+    return max(info.st_blocks * 512, ENTRY_BYTES)
+
+
+class TooDeep(Exception):
+    """Folders nested deeper than ``LIMITS.folder_depth``: what is below them is not counted
+    (a path longer than PATH_MAX cannot even be opened), so the child holding them is stopped."""
 
 
 def _tree_bytes(folder: str, uid: int | None, seen: set[tuple[int, int]]) -> int:
-    """Bytes of the files under ``folder`` that ``uid`` owns (any owner's when None), in the
-    folders that ``uid`` may enter: its own and those every user may pass through."""
-    total = 0
-    try:
-        entries = list(os.scandir(folder))
-    except OSError:
-        return 0
-    for entry in entries:
+    """Bytes of the entries under ``folder`` that ``uid`` owns (any owner's when None), in the
+    folders that ``uid`` may enter: its own and those every user may pass through. Walked
+    without recursion; ``TooDeep`` past ``LIMITS.folder_depth`` folders."""
+    total, pending = 0, [(folder, 0)]
+    while pending:
+        path, depth = pending.pop()
+        if depth > LIMITS.folder_depth:
+            raise TooDeep(path)
         try:
-            info = entry.stat(follow_symlinks=False)
-        except OSError:
+            entries = list(os.scandir(path))
+        except OSError as error:
+            if error.errno == errno.ENAMETOOLONG:
+                raise TooDeep(path) from None
             continue
-        if entry.is_dir(follow_symlinks=False):
-            if uid is None or info.st_uid == uid or info.st_mode & 0o001:
-                total += _tree_bytes(entry.path, uid, seen)
-        elif uid is None or info.st_uid == uid:
-            total += _allocated(info, seen)
+        for entry in entries:
+            try:
+                info = entry.stat(follow_symlinks=False)
+            except OSError:
+                continue
+            if uid is None or info.st_uid == uid:
+                total += _allocated(info, seen)
+            if entry.is_dir(follow_symlinks=False) and (
+                    uid is None or info.st_uid == uid or info.st_mode & 0o001):
+                pending.append((entry.path, depth + 1))
     return total
+
+
+def remove_tree(path: str | Path) -> None:
+    """Remove ``path`` and everything below it, however deep (``shutil.rmtree`` recurses, and
+    fails on a few thousand nested folders or on paths past PATH_MAX; ``rm`` does not)."""
+    if os.path.lexists(path):
+        subprocess.run(["rm", "-rf", "--one-file-system", "--", str(path)], check=False,
+                       stdin=subprocess.DEVNULL, capture_output=True, timeout=600)
 
 
 def disk_bytes(workspace: Path, uid: int | None, namespace: str | None, *, shared: bool,

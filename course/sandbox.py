@@ -137,13 +137,21 @@ class _DiskWatchdog(threading.Thread):
     def run(self) -> None:
         limit = isolation.LIMITS.disk_mb * 1024 * 1024
         while not self.done.wait(isolation.LIMITS.disk_poll_s):
-            used = isolation.disk_bytes(self.workspace, self.uid, self.namespace,
-                                        shared=self.shared, excluded=self.excluded)
-            if used > limit:
-                self.run_.stopped = (
+            try:
+                used = isolation.disk_bytes(self.workspace, self.uid, self.namespace,
+                                            shared=self.shared, excluded=self.excluded)
+                why = None if used <= limit else (
                     f"your code had more than {isolation.LIMITS.disk_mb} MB on disk (the disk "
                     "limit, for the workspace and temporary files together); does it write "
                     "files in a loop?")
+            except isolation.TooDeep:
+                why = (f"your code made folders nested more than "
+                       f"{isolation.LIMITS.folder_depth} deep (the folder depth limit, so that "
+                       "the disk limit can be checked)")
+            except Exception as error:  # what cannot be counted is not let through
+                why = f"the grader could not count what your code holds on disk ({error})"
+            if why:
+                self.run_.stopped = why
                 _kill_group(self.process)
                 isolation.sweep(self.uid, self.namespace)
                 return
