@@ -14,7 +14,9 @@ Every child runs in the strongest setting this machine offers (``choose``):
   unprivileged user per child slot, a private 0700 workspace and tmp, and a seccomp filter that
   lets it open no socket but a local (AF_UNIX) one, so no network. Nothing hides the rest of
   the disk, so before the first child the grader checks, as that user, that the files it must
-  protect (its own tree, the submission, the results) cannot be read, and refuses otherwise.
+  protect (its own tree, the submission, the results, every ``--protect`` path: in the
+  autograder, all of its root but the venv) cannot be read, and refuses otherwise. Nothing
+  private holds its IPC objects or scratch files either: they are removed after each child.
 - ``none``: only on request (``--isolation none``), with a warning in the report.
 
 The sandbox users are plain uids with no account (``SANDBOX_UID + slot``): nothing is added to
