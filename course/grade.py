@@ -24,6 +24,7 @@ rows, refusing to mix grader versions in one scores.csv (``course/term.py``).
 from __future__ import annotations
 
 import argparse
+import errno
 import fnmatch
 import functools
 import importlib
@@ -104,9 +105,12 @@ def run_group(group: Group, probe_ids: frozenset[str], root: Path, files: dict[s
         workspace = Path(folder) / "workspace"
         workspace.mkdir()
         make_workspace(workspace, root, files)
-        run = run_probes(workspace, probes, time_limit_s=limit,
-                         memory_limit_mb=memory_limit_mb, starters=starters,
-                         isolation_=isolation_)
+        try:
+            run = run_probes(workspace, probes, time_limit_s=limit,
+                             memory_limit_mb=memory_limit_mb, starters=starters,
+                             isolation_=isolation_)
+        finally:  # however deep the child nested its folders (shutil.rmtree would recurse)
+            isolation.remove_tree(workspace)
     # The address-space limit is the child's own; a container's memory (768 MB on Gradescope's
     # smallest machine) may be the tighter one, and the messages name the one that applies.
     run.memory_limit_mb = min(memory_limit_mb, isolation.container_memory_mb() or memory_limit_mb)
@@ -170,10 +174,27 @@ class Deadline:
 
 # --- turning what came back into verdicts ---------------------------------------------------------
 
+def disk_message(errno_: int | None) -> str | None:
+    """The one line for an error of a full disk or of too large a file, naming the limit."""
+    limits = isolation.LIMITS
+    if errno_ == errno.EFBIG:
+        return (f"a file your code wrote grew past {limits.file_mb} MB, the largest file the "
+                "grader allows (File too large)")
+    if errno_ == errno.ENOSPC:
+        return (f"the disk ran full (No space left on device): your code may hold "
+                f"{limits.disk_mb} MB on disk, workspace and temporary files together")
+    return None
+
+
 def error_message(record: dict[str, Any], run: ChildRun) -> str:
     error = record["error"]
     kind, message, where = error["type"], error["message"], error.get("where")
     at = f" ({where})" if where else ""
+    disk = disk_message(error.get("errno"))
+    if disk:
+        module = f"importing {record['module']}.py failed: " if record.get("phase") == "import" \
+            else ""
+        return f"{module}{disk}{at}"
     if record.get("phase") == "import":
         text = f"importing {record['module']}.py failed: {kind}: {message}{at}"
         if error.get("text"):
@@ -204,6 +225,8 @@ def missing_message(probe_id: str, run: ChildRun) -> str:
                 f"records of the process running your code at {run.rejected}; code must not "
                 "write to the grader's channels")
     running = next((p for p in reversed(run.started) if p not in run.records), probe_id)
+    if run.stopped:
+        return f"stopped in probe {running}: {run.stopped}"
     if run.timed_out:
         return (f"timed out: your code was still running after {run.time_limit_s:.0f} s "
                 f"(in probe {running}); is there a loop that never ends?")
@@ -468,10 +491,11 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
     # Each submission is graded by a grading process of its own, started fresh: nothing one
     # submission did can reach the grading of the next.
     spawn = multiprocessing.get_context("spawn")
+    protected = options.pop("protected", ())
     for entry in chosen:
         with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
             grading = pool.submit(grade_to_file, entry.path, out / entry.student / "results.json",
-                                  protected=[out, folder], **options).result()
+                                  protected=[out, folder, *protected], **options).result()
         term.write_diffs(out / term.DIFFS / entry.student, find_submission(entry.path).files,
                          starters)
         if grading is None:
@@ -587,6 +611,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="how student code is isolated (default: the strongest this machine "
                              "offers; see course/README.md); 'none' grades unisolated, with a "
                              "warning in every report")
+    parser.add_argument("--protect", action="append", type=Path, default=[], metavar="PATH",
+                        help="with --isolation user: refuse to grade unless the sandbox user "
+                             "cannot read PATH either (repeatable; run_autograder names every "
+                             "file of the autograder's root but the venv)")
     parser.add_argument("--deadline", type=float, default=None, metavar="SECONDS",
                         help="total time for grading one submission; tests whose turn comes "
                              "after it fail as not run (run_autograder sets it)")
@@ -619,7 +647,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"WARNING: {chosen.describe()}", file=sys.stderr)
     options = {"points_path": args.points, "only": args.only, "time_limit_s": args.time_limit,
                "memory_limit_mb": args.memory_limit_mb, "jobs": args.jobs,
-               "isolation_": chosen, "deadline_s": args.deadline}
+               "isolation_": chosen, "deadline_s": args.deadline,
+               "protected": [path.resolve() for path in args.protect]}
     if args.batch:
         if not args.submission.is_dir():
             parser.error(f"--batch needs a folder, got {args.submission}")
@@ -647,7 +676,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--changed-only, --regrade, --release and --allow-mixed-versions go with "
                      "--batch")
     out = args.out or Path("results.json")
-    grading = grade_to_file(args.submission, out, protected=[out.resolve()], **options)
+    options["protected"].append(out.resolve())
+    grading = grade_to_file(args.submission, out, **options)
     if grading is not None:
         print(report.table(grading))
         print()

@@ -14,7 +14,9 @@ Every child runs in the strongest setting this machine offers (``choose``):
   unprivileged user per child slot, a private 0700 workspace and tmp, and a seccomp filter that
   lets it open no socket but a local (AF_UNIX) one, so no network. Nothing hides the rest of
   the disk, so before the first child the grader checks, as that user, that the files it must
-  protect (its own tree, the submission, the results) cannot be read, and refuses otherwise.
+  protect (its own tree, the submission, the results, every ``--protect`` path: in the
+  autograder, all of its root but the venv) cannot be read, and refuses otherwise. Nothing
+  private holds its IPC objects or scratch files either: they are removed after each child.
 - ``none``: only on request (``--isolation none``), with a warning in the report.
 
 The sandbox users are plain uids with no account (``SANDBOX_UID + slot``): nothing is added to
@@ -24,6 +26,7 @@ and of its uid is killed before the grader reads any result or file (``sweep``).
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import shutil
@@ -39,7 +42,31 @@ from pathlib import Path
 MODES = ("namespaces", "user-namespaces", "user", "none")
 SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same
 MAX_SLOTS = 64
-TMPFS_MB = 256  # the child's root folder and /tmp, in memory
+
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Every limit a child gets besides its wall time and address space (``grade.py``'s
+    ``--time-limit`` and ``--memory-limit-mb``), in one place; the messages name them."""
+
+    # RLIMIT_NPROC of the sandbox uid, in every mode that drops the user: its processes and
+    # threads together (the reference's children peak at about PROCESSES_MEASURED tasks).
+    processes: int = 256
+    file_mb: int = 256  # RLIMIT_FSIZE: the largest file the child may write (probe.apply_limits)
+    # What the sandbox user may hold on disk at once: its workspace, its tmp, and in ``user`` mode
+    # what it owns in /tmp, /var/tmp and /dev/shm and its open deleted files; run_probes' watchdog
+    # kills the child past it, checking every disk_poll_s.
+    disk_mb: int = 512
+    disk_poll_s: float = 0.2
+    folder_depth: int = 64  # folders nested deeper cannot be walked by path: the child is stopped
+    tmpfs_mb: int = 256  # the namespace sandbox's root folder and /tmp, in memory
+    shm_mb: int = 64  # the namespace sandbox's /dev/shm, in memory
+
+
+LIMITS = Limits()
+PROCESSES_MEASURED = 3  # tasks of the sandbox uids, the whole reference graded (namespaces)
+TMPFS_MB = LIMITS.tmpfs_mb  # the child's root folder and /tmp, in memory
 UNSHARE = ("--mount", "--pid", "--net", "--ipc", "--uts")
 LAUNCHER = Path(__file__).resolve().parent / "launcher.py"
 # Variables of the grader's environment that the child may see (the rest may be secrets).
@@ -280,9 +307,11 @@ def plan(isolation: Isolation, *, root: Path, probe_folder: Path, workspace: Pat
     """What ``launcher.py`` builds for a child in a namespace sandbox."""
     uid = sandbox_uid(slot) if isolation.drops_user else None
     return {
-        "view": True, "root": str(root), "tmpfs_mb": TMPFS_MB, "read_only": python_folders(),
-        "probe_folder": str(probe_folder), "workspace": str(workspace),
-        "uid": uid, "gid": uid, "python": sys.executable, "python_flags": [],
+        "view": True, "root": str(root), "tmpfs_mb": LIMITS.tmpfs_mb, "shm_mb": LIMITS.shm_mb,
+        "read_only": python_folders(), "probe_folder": str(probe_folder),
+        "workspace": str(workspace), "uid": uid, "gid": uid,
+        "processes": LIMITS.processes if uid is not None else None,
+        "python": sys.executable, "python_flags": [],
         "environment": child_environment(isolation, "/workspace", "/tmp"),
     }
 
@@ -292,7 +321,8 @@ def user_plan(*, probe: Path, workspace: Path, tmp: Path, slot: int) -> dict:
     user, and no sockets but local ones (a seccomp filter), since there is no network namespace."""
     uid = sandbox_uid(slot)
     return {"view": False, "probe": str(probe), "workspace": str(workspace), "uid": uid,
-            "gid": uid, "python": sys.executable, "python_flags": [],
+            "gid": uid, "processes": LIMITS.processes, "python": sys.executable,
+            "python_flags": [],
             "environment": child_environment(Isolation("user"), str(workspace), str(tmp))}
 
 
@@ -399,10 +429,54 @@ def sweep(uid: int | None, namespace: str | None, timeout_s: float = 10.0) -> li
         time.sleep(0.02)
 
 
+SHARED_SCRATCH = ("/tmp", "/var/tmp", "/dev/shm")
+IPC_RMID = 0
+# /proc/sysvipc's tables: the id column, and the system call that removes such an object.
+SYSV_IPC = {"shm": ("shmid", "shmctl"), "sem": ("semid", "semctl"), "msg": ("msqid", "msgctl")}
+
+
+def sysv_ipc_of(uid: int) -> list[tuple[str, int]]:
+    """(kind, id) of every SysV shared memory segment, semaphore set and message queue that
+    ``uid`` owns or created (an owner can hand an object to another uid; its creator stays)."""
+    found = []
+    for kind, (id_column, _) in SYSV_IPC.items():
+        try:
+            header, *rows = Path(f"/proc/sysvipc/{kind}").read_text().splitlines()
+        except (OSError, ValueError):
+            continue
+        columns = header.split()
+        for row in rows:
+            values = dict(zip(columns, row.split(), strict=False))
+            try:
+                if uid in (int(values["uid"]), int(values["cuid"])):
+                    found.append((kind, int(values[id_column])))
+            except (KeyError, ValueError):
+                continue
+    return found
+
+
+def remove_ipc_of(uid: int) -> list[tuple[str, int]]:
+    """Remove the SysV IPC objects of ``uid`` (``user`` mode has no IPC namespace, so they
+    outlive the child and could carry its data to the next one); returns those that remain."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    for kind, number in sysv_ipc_of(uid):
+        call = getattr(libc, SYSV_IPC[kind][1])
+        if kind == "sem":
+            call(number, 0, IPC_RMID, None)
+        else:
+            call(number, IPC_RMID, None)
+    return sysv_ipc_of(uid)
+
+
 def remove_files_of(uid: int) -> None:
-    """Delete what the sandbox user left in the machine's shared scratch folders (``user`` mode;
-    in a namespace sandbox they were private and are gone already)."""
-    for folder in ("/tmp", "/var/tmp", "/dev/shm"):
+    """Delete what the sandbox user left in the machine's shared scratch folders and its SysV
+    IPC objects (``user`` mode; in a namespace sandbox they were private and are gone already).
+    POSIX shared memory and semaphores are files of /dev/shm; POSIX message queues the launcher
+    forbids (RLIMIT_MSGQUEUE 0)."""
+    remove_ipc_of(uid)
+    for folder in SHARED_SCRATCH:
         try:
             entries = list(os.scandir(folder))
         except OSError:
@@ -412,11 +486,87 @@ def remove_files_of(uid: int) -> None:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
                 if entry.is_dir(follow_symlinks=False):
-                    shutil.rmtree(entry.path, ignore_errors=True)
+                    remove_tree(entry.path)
                 else:
                     os.unlink(entry.path)
             except OSError:
                 pass
+
+
+ENTRY_BYTES = 4096  # what an entry costs at least, so a flood of empty files is bounded too
+
+
+def _allocated(info: os.stat_result, seen: set[tuple[int, int]]) -> int:
+    key = (info.st_dev, info.st_ino)
+    if key in seen:  # a hard link, or a file found twice
+        return 0
+    seen.add(key)
+    return max(info.st_blocks * 512, ENTRY_BYTES)
+
+
+class TooDeep(Exception):
+    """Folders nested deeper than ``LIMITS.folder_depth``: what is below them is not counted
+    (a path longer than PATH_MAX cannot even be opened), so the child holding them is stopped."""
+
+
+def _tree_bytes(folder: str, uid: int | None, seen: set[tuple[int, int]]) -> int:
+    """Bytes of the entries under ``folder`` that ``uid`` owns (any owner's when None), in the
+    folders that ``uid`` may enter: its own and those every user may pass through. Walked
+    without recursion; ``TooDeep`` past ``LIMITS.folder_depth`` folders."""
+    total, pending = 0, [(folder, 0)]
+    while pending:
+        path, depth = pending.pop()
+        if depth > LIMITS.folder_depth:
+            raise TooDeep(path)
+        try:
+            entries = list(os.scandir(path))
+        except OSError as error:
+            if error.errno == errno.ENAMETOOLONG:
+                raise TooDeep(path) from None
+            continue
+        for entry in entries:
+            try:
+                info = entry.stat(follow_symlinks=False)
+            except OSError:
+                continue
+            if uid is None or info.st_uid == uid:
+                total += _allocated(info, seen)
+            if entry.is_dir(follow_symlinks=False) and (
+                    uid is None or info.st_uid == uid or info.st_mode & 0o001):
+                pending.append((entry.path, depth + 1))
+    return total
+
+
+def remove_tree(path: str | Path) -> None:
+    """Remove ``path`` and everything below it, however deep (``shutil.rmtree`` recurses, and
+    fails on a few thousand nested folders or on paths past PATH_MAX; ``rm`` does not)."""
+    if os.path.lexists(path):
+        subprocess.run(["rm", "-rf", "--one-file-system", "--", str(path)], check=False,
+                       stdin=subprocess.DEVNULL, capture_output=True, timeout=600)
+
+
+def disk_bytes(workspace: Path, uid: int | None, namespace: str | None, *, shared: bool,
+               excluded: set[tuple[int, int]] = frozenset()) -> int:
+    """What a child holds on disk now: its workspace (its tmp included), with ``shared`` (``user``
+    mode) what its uid owns in the machine's scratch folders, and the deleted files its processes
+    keep open (but ``excluded``, (device, inode) of the grader's own, e.g. the records)."""
+    seen = set(excluded)
+    total = _tree_bytes(str(workspace), None, seen)
+    if shared and uid is not None:
+        total += sum(_tree_bytes(folder, uid, seen) for folder in SHARED_SCRATCH)
+    for pid in leftovers(uid, namespace):
+        try:
+            descriptors = os.listdir(f"/proc/{pid}/fd")
+        except OSError:
+            continue
+        for descriptor in descriptors:
+            try:
+                info = os.stat(f"/proc/{pid}/fd/{descriptor}")
+            except OSError:
+                continue
+            if info.st_nlink == 0 and (info.st_mode & 0o170000) == 0o100000:  # deleted files
+                total += _allocated(info, seen)
+    return total
 
 
 def readable_by(uid: int, paths: list[Path]) -> list[str]:
