@@ -35,13 +35,15 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course import isolation, listing, report, term
+from course import isolation, listing, report, scratch, term
 from course.changes import Change, changes_outside_regions, given_code_changes, unified_diff
 from course.graded_tests import build_suite
 from course.graded_tests.base import CheckFailed, GradedTest, Group, Skipped
@@ -55,8 +57,9 @@ from course.version import grader_version
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_POINTS = listing.DEFAULT_POINTS
 DEFAULT_MEMORY_MB = 4096
-# The grading process's own address space: the children's records are capped, and so is it, so
-# that a flood ends in a grader error with a message rather than in a machine out of memory.
+# The grading process's own address space (or the container's memory, where less): the
+# children's records are capped, and so is it, so that a flood ends in a grader error with a
+# message rather than in a machine out of memory.
 GRADER_MEMORY_MB = 8192
 SIGNATURES = {
     "update_replay_buffer": "update_replay_buffer(replay_buffer, episode_experience, her_type, "
@@ -99,7 +102,8 @@ def run_group(group: Group, probe_ids: frozenset[str], root: Path, files: dict[s
     limit = deadline.allow(time_limit_s or group.time_limit_s)
     if limit <= 0:
         return ChildRun(not_run=deadline.message())
-    with tempfile.TemporaryDirectory(prefix=f"grade-{group.name}-") as folder:
+    # Removed whatever the student's code left in it (course/scratch.py).
+    with scratch.temporary_folder(prefix=f"grade-{group.name}-") as folder:
         os.chmod(folder, 0o711)  # a sandbox user may reach its workspace, and list nothing
         workspace = Path(folder) / "workspace"
         workspace.mkdir()
@@ -262,7 +266,7 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
     data = {}
     for probe_id in test.probes:
         run = runs[probe_id]
-        record = run.records.get(probe_id)
+        record = run.record(probe_id)
         if record is None:
             return "failed", missing_message(probe_id, run)
         if record["event"] == "skipped":
@@ -375,8 +379,13 @@ def grade_submission(
         ran = [(child, future.result()) for child, future in futures]
     runs = {probe_id: run for child, run in ran for probe_id in child.probe_ids}
 
+    readers = Counter(probe_id for test in tests for probe_id in test.probes)
     for test in tests:
         status, message = evaluate(test, runs, root)
+        for probe_id in test.probes:  # judged by every test that reads it: let its record go
+            readers[probe_id] -= 1
+            if not readers[probe_id]:
+                runs[probe_id].release(probe_id)
         entry = points[test.name]
         max_score = 0.0 if status == "skipped" else float(entry["points"])
         score = max_score if status == "passed" else 0.0
@@ -441,18 +450,82 @@ def list_changed(folder: Path, out: Path, root: Path = REPO) -> list[dict[str, s
         if line:
             rows.append({"student": student, "changed_given_code": line})
             print(f"{student}: {line}", flush=True)
-    report.write_changed_csv(rows, out / "changed.csv")
+    report.write_changed_csv(rows, out / term.CHANGED_CSV)
     return rows
 
 
+def _use_temporary_folder(folder: str) -> None:
+    """In a batch's grading process: make every temporary folder inside ``folder``, which the
+    batch removes even if this process is killed."""
+    tempfile.tempdir = folder
+
+
+def grade_entry(entry: term.Entry, out: Path, starters: dict[str, str], current: str,
+                protected: list[Path], worker: Callable[..., report.Grading | None],
+                options: dict[str, Any]) -> dict[str, Any]:
+    """One submission of a batch: graded by a grading process of its own, started fresh, so
+    nothing one submission did reaches the next; its diffs written; its row of scores.csv.
+    Whatever fails (the submission cannot be read, the grading process is killed, say for
+    memory) becomes the row's ``problem``, with a results.json that says so."""
+    results = out / entry.student / "results.json"
+    problems = []
+    grading = None
+    with scratch.temporary_folder(prefix="batch-") as temporary:
+        try:
+            with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(
+                    "spawn"), initializer=_use_temporary_folder,
+                    initargs=(str(temporary),)) as pool:
+                grading = pool.submit(worker, entry.path, results, protected=protected,
+                                      **options).result()
+            if grading is None:
+                problems.append("grader error, see its results.json")
+        except BrokenProcessPool:  # killed: by the kernel for memory, or by a person
+            problems.append("the grading process was killed before it finished (out of memory? "
+                            "the machine's log says); regrade this student alone, with more "
+                            "memory")
+            isolation.sweep_free_slots()  # what its sandboxes still ran
+        except Exception as error:  # the batch goes on, whatever happened
+            problems.append(f"grader error: {type(error).__name__}: {error}")
+    if grading is None:
+        try:
+            version = grader_version(options.get("root", REPO))
+            report.write_json(report.internal_error_json(RuntimeError(problems[-1]), 0.0,
+                                                         version), results)
+        except Exception as error:
+            problems.append(f"its results.json could not be written: {error}")
+    try:
+        term.write_diffs(out / term.DIFFS / entry.student, find_submission(entry.path).files,
+                         starters)
+    except Exception as error:  # e.g. a zip that breaks when read again
+        problems.append(f"its diffs could not be written: {type(error).__name__}: {error}")
+    if grading is None:
+        return {**entry.identity(), "score": 0, "version": current,
+                "problem": "; ".join(problems)}
+    public, hidden = grading.counts(public=True), grading.counts(public=False)
+    return {**entry.identity(), "score": grading.score, "max_score": grading.max_score,
+            "public_passed": public[0], "public_total": public[1],
+            "hidden_passed": hidden[0], "hidden_total": hidden[1],
+            "changed_given_code": changed_given_code(grading.changes),
+            "problem": "; ".join([*([grading.problem] if grading.problem else []),
+                                  *(n for n in grading.notes
+                                    if "not found" in n or "could not be read" in n),
+                                  *problems]),
+            "version": grading.version.get("version", "")}
+
+
 def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
-                allow_mixed_versions: bool = False, **options: Any) -> list[dict[str, Any]]:
+                allow_mixed_versions: bool = False,
+                worker: Callable[..., report.Grading | None] | None = None,
+                **options: Any) -> list[dict[str, Any]]:
     """Grade every submission of ``folder`` into ``out`` (``<student>/results.json``,
     scores.csv, students.csv, tests.csv and the diffs; see ``course/term.py``), or with
     ``regrade`` only the submissions it names, whose rows then replace theirs in the existing
     scores.csv. A regrade that would leave rows of another grader version raises ``TermError``
     before grading, unless ``allow_mixed_versions``. Returns the rows of the submissions graded
-    now; prints the per-test failure table and whether every row carries one version."""
+    now; prints the per-test failure table and whether every row carries one version.
+    ``worker`` grades one submission in the batch's grading processes (``grade_to_file``; the
+    tests put one in its place that dies)."""
+    worker = worker or grade_to_file
     entries = term.entries_in(folder)
     chosen = term.select(entries, regrade) if regrade else entries
     root = options.get("root", REPO)
@@ -464,28 +537,11 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
     starters = reference_starters(root)
     term.write_starters(out / term.DIFFS, starters)
     rows = []
-    # Each submission is graded by a grading process of its own, started fresh: nothing one
-    # submission did can reach the grading of the next.
-    spawn = multiprocessing.get_context("spawn")
-    for entry in chosen:
-        with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
-            grading = pool.submit(grade_to_file, entry.path, out / entry.student / "results.json",
-                                  protected=[out, folder], **options).result()
-        term.write_diffs(out / term.DIFFS / entry.student, find_submission(entry.path).files,
-                         starters)
-        if grading is None:
-            rows.append({**entry.identity(), "score": 0, "version": current,
-                         "problem": "grader error, see its results.json"})
-            continue
-        public, hidden = grading.counts(public=True), grading.counts(public=False)
-        rows.append({**entry.identity(), "score": grading.score, "max_score": grading.max_score,
-                     "public_passed": public[0], "public_total": public[1],
-                     "hidden_passed": hidden[0], "hidden_total": hidden[1],
-                     "changed_given_code": changed_given_code(grading.changes),
-                     "problem": "; ".join([*([grading.problem] if grading.problem else []),
-                                           *(n for n in grading.notes if "not found" in n)]),
-                     "version": grading.version.get("version", "")})
-        print(f"{entry.student}: {grading.score:g} / {grading.max_score:g}", flush=True)
+    for entry in chosen:  # one student cannot stop the batch: a failure becomes their row
+        row = grade_entry(entry, out, starters, current, [out, folder], worker, options)
+        rows.append(row)
+        print(f"{entry.student}: " + (f"{row['score']:g} / {row['max_score']:g}"
+                                      if "max_score" in row else row["problem"]), flush=True)
     written = term.merge_rows(old, rows) if regrade else rows
     report.write_scores_csv(written, scores)
     students = term.student_rows(entries, written)
@@ -502,12 +558,13 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
 
 
 def limit_own_memory(megabytes: int) -> None:
-    """Cap this process's address space (where the OS allows it and it is not lower already)."""
+    """Cap this process's address space at ``megabytes``, or at the container's memory where
+    that is less (where the OS allows it and it is not lower already)."""
     try:
         import resource
     except ImportError:
         return
-    limit = megabytes * 1024 * 1024
+    limit = min(megabytes, isolation.container_memory_mb() or megabytes) * 1024 * 1024
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     if soft == resource.RLIM_INFINITY or soft > limit:
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit if hard == resource.RLIM_INFINITY
@@ -631,7 +688,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if args.changed_only:
                 changed = list_changed(args.submission, out)
-                print(f"{len(changed)} students changed given code; wrote {out / 'changed.csv'}")
+                print(f"{len(changed)} students changed given code; wrote {out / term.CHANGED_CSV}")
                 return 0
             rows = grade_batch(args.submission, out, args.regrade, args.allow_mixed_versions,
                                **options)

@@ -36,6 +36,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from course.scratch import remove_tree
+
 MODES = ("namespaces", "user-namespaces", "user", "none")
 SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same
 MAX_SLOTS = 64
@@ -182,6 +184,26 @@ class Slots:
         fd = self._held.pop(slot)
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+
+
+def sweep_free_slots() -> None:
+    """Kill every process of a sandbox uid whose slot no grader holds: what the children of a
+    grading process that was killed still run (a held slot is a live grader's, and left alone).
+    Only root can; elsewhere this does nothing."""
+    if not hasattr(os, "geteuid") or os.geteuid() != 0 or not SLOTS.folder.is_dir():
+        return
+    for slot in range(MAX_SLOTS):
+        fd = os.open(SLOTS.folder / f"slot-{slot}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        try:
+            sweep(sandbox_uid(slot), None)
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
 
 
 SLOTS = Slots(Path(tempfile.gettempdir()) / f"course-grader-slots-{os.geteuid()}")
@@ -367,10 +389,7 @@ def remove_files_of(uid: int) -> None:
             try:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
-                if entry.is_dir(follow_symlinks=False):
-                    shutil.rmtree(entry.path, ignore_errors=True)
-                else:
-                    os.unlink(entry.path)
+                remove_tree(entry.path)  # any depth, never through a link
             except OSError:
                 pass
 

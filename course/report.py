@@ -259,14 +259,34 @@ CSV_COLUMNS = ("student", "score", "max_score", "public_passed", "public_total",
                "sid", "version")
 
 
+# A cell starting with one of these is run as a formula by a spreadsheet (OWASP's CSV injection).
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def csv_cell(value: Any) -> Any:
+    """A cell no spreadsheet runs: an int or a float as it is, anything else as text, with a
+    leading ``'`` where it would start a formula (a student's name, an exception's class)."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return value
+    text = "" if value is None else str(value)
+    return "'" + text if text.startswith(FORMULA_STARTS) else text
+
+
+def read_cell(text: str) -> str:
+    """A cell of a CSV written by ``write_csv`` as it was before ``csv_cell`` quoted it."""
+    return text[1:] if text.startswith("'") and text[1:].startswith(FORMULA_STARTS) else text
+
+
 def write_csv(rows: Sequence[dict[str, Any]], path: Path, columns: Sequence[str]) -> None:
-    """Write ``rows`` as a CSV file with the header ``columns``; other keys are left out (a row
-    kept from an older file may carry a column dropped since)."""
+    """Write ``rows`` as a CSV file with the header ``columns``, every cell through ``csv_cell``
+    (every CSV the tools write comes here); other keys are left out (a row kept from an older
+    file may carry a column dropped since)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="", encoding="utf-8") as out:
         writer = csv.DictWriter(out, fieldnames=columns, extrasaction="ignore")
         writer.writeheader()
-        writer.writerows(rows)
+        writer.writerows({key: csv_cell(value) for key, value in row.items() if key in columns}
+                         for row in rows)
 
 
 def write_scores_csv(rows: list[dict[str, Any]], path: Path) -> None:
@@ -274,4 +294,4 @@ def write_scores_csv(rows: list[dict[str, Any]], path: Path) -> None:
 
 
 def write_changed_csv(rows: list[dict[str, str]], path: Path) -> None:
-    write_csv(rows, path, ("student", "changed_given_code"))
+    write_csv(rows, path, ("student", "changed_given_code"))  # OUT/changed.csv

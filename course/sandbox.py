@@ -34,12 +34,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course import isolation
+from course import isolation, scratch
 from course.isolation import Isolation
 
 PROBE_SCRIPT = Path(__file__).resolve().parent / "probe.py"
 OUTPUT_CAP = 20_000  # bytes of the child's stdout and stderr kept for the report
 RECORDS_CAP = 32 * 1024 * 1024  # bytes of records read back from one child
+# JSON values (an upper bound: ``json_values``) in the records of one child. The reference's
+# biggest child needs 680,000 (random's hidden probes, 28 MB parsed, about 41 bytes a value); no
+# value parses into more than about 80 bytes, so a child's records stay under about 320 MB.
+RECORD_VALUES_CAP = 4_000_000
 LAUNCH_FAILED = 125  # launcher.py's exit status when the sandbox could not be built
 
 
@@ -47,7 +51,8 @@ LAUNCH_FAILED = 125  # launcher.py's exit status when the sandbox could not be b
 class ChildRun:
     """What came back from one child process."""
 
-    records: dict[str, dict[str, Any]] = field(default_factory=dict)  # probe id -> final record
+    # probe id -> its final record: the line as read (parsed by ``record``), or a dict
+    records: dict[str, bytes | dict[str, Any]] = field(default_factory=dict)
     started: list[str] = field(default_factory=list)  # probe ids in the order they started
     timed_out: bool = False
     returncode: int | None = None
@@ -58,6 +63,25 @@ class ChildRun:
     memory_limit_mb: int = 0
     rejected: str | None = None  # why records stopped being accepted (out of order, forged)
     not_run: str | None = None  # why the child was never started (the total deadline)
+
+    def record(self, probe_id: str) -> dict[str, Any] | None:
+        """The final record of ``probe_id``, parsed anew on each call; None if there is none."""
+        found = self.records.get(probe_id)
+        return json.loads(found) if isinstance(found, bytes) else found
+
+    def release(self, probe_id: str) -> None:
+        """Let go of the record of ``probe_id`` (every test that reads it is judged)."""
+        self.records.pop(probe_id, None)
+
+
+def json_values(line: bytes) -> int:
+    """An upper bound of the JSON values (object keys included) that ``line`` parses into,
+    counted without parsing: every value but the first follows a ``[``, ``{``, ``,`` or ``:``
+    (those inside strings make it only larger)."""
+    return 1 + sum(line.count(mark) for mark in (b"[", b"{", b",", b":"))
+
+
+_PARSING = threading.Lock()  # one child's line parsed at a time, whatever --jobs
 
 
 class _CappedReader(threading.Thread):
@@ -94,12 +118,21 @@ def accept_records(lines: list[bytes], probe_ids: list[str], token: str, run: Ch
     breaks that order ends what is accepted, and ``run.rejected`` says why."""
     position = 0  # index in probe_ids of the next probe allowed to start
     open_probe: str | None = None  # the probe started and not yet finished
+    values = 0
     for line in lines:
+        values += json_values(line)
+        if values > RECORD_VALUES_CAP:
+            run.rejected = (f"more than {RECORD_VALUES_CAP:,} JSON values of records, the most "
+                            "the grader parses from one process (the largest an honest "
+                            "submission needs is about 680,000; is something far bigger than "
+                            "asked returned or added?)")
+            return
         try:
-            record = json.loads(line)
+            with _PARSING:
+                record = json.loads(line)
             probe_id, event = record["id"], record["event"]
-        except (ValueError, KeyError, TypeError):
-            continue  # a line cut short when the child was killed
+        except (ValueError, KeyError, TypeError, RecursionError):
+            continue  # a line cut short when the child was killed, or nested past parsing
         if record.get("token") != token:
             run.rejected = "a record without this run's token (not written by the grader's probe)"
             return
@@ -115,8 +148,7 @@ def accept_records(lines: list[bytes], probe_ids: list[str], token: str, run: Ch
             if probe_id != open_probe:
                 run.rejected = f"a record of probe {probe_id!r}, which was not running"
                 return
-            record.pop("token")
-            run.records[probe_id] = record
+            run.records[probe_id] = line  # parsed again when a test reads it
             open_probe = None
 
 
@@ -178,7 +210,7 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
     uid = isolation.sandbox_uid(slot) if isolation_.drops_user else None
     namespace = None  # pinned until the sweep is over (isolation.PinnedNamespace)
     try:
-        with tempfile.TemporaryDirectory(prefix="probe-") as private, \
+        with scratch.temporary_folder(prefix="probe-") as private, \
                 tempfile.TemporaryFile(prefix="records-") as records:
             if isolation_.uses_namespaces:
                 isolation.prepare_workspace(isolation_, workspace, slot)

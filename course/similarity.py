@@ -24,19 +24,19 @@ when neither has code of its own. "combined" is the same over both files.
 from __future__ import annotations
 
 import argparse
-import csv
 import io
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from course.report import write_csv as write_table
 from course.submission import STUDENT_FILES
-from course.term import DIFFS, STARTER_FOLDER
+from course.term import DIFFS, SIMILARITY_REPORT, STARTER_FOLDER
 
 NOISE_THRESHOLD = 25  # copydetect's default: a shared run shorter than this is not a match
 DEFAULT_THRESHOLD = 0.5
-REPORT_NAME = "similarity.md"
+REPORT_NAME = SIMILARITY_REPORT
 CSV_COLUMNS = ("rank", "student_a", "student_b", "combined", *STUDENT_FILES, "a_in_b", "b_in_a")
 LIMITS = """\
 What this check cannot catch, and what its scores mean:
@@ -153,10 +153,9 @@ def _row(rank: int, pair: Pair) -> list[str]:
 
 
 def write_csv(path: Path, pairs: list[Pair]) -> None:
-    with path.open("w", newline="", encoding="utf-8") as file:
-        writer = csv.writer(file)
-        writer.writerow(CSV_COLUMNS)
-        writer.writerows(_row(rank, pair) for rank, pair in enumerate(pairs, 1))
+    """Every pair, through the tools' one CSV writer (a student named ``=...`` runs nothing)."""
+    write_table([dict(zip(CSV_COLUMNS, _row(rank, pair), strict=True))
+                 for rank, pair in enumerate(pairs, 1)], path, CSV_COLUMNS)
 
 
 def count(number: int, noun: str) -> str:

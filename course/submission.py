@@ -53,7 +53,7 @@ def _pick(candidates: list[str], name: str, submission: Submission) -> str | Non
 def _from_zip(path: Path, submission: Submission) -> None:
     try:
         archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError) as error:
+    except Exception as error:  # BadZipFile, OSError, or whatever else a broken zip raises
         submission.problem = f"the zip could not be opened: {error}"
         return
     with archive:
@@ -77,7 +77,7 @@ def _from_zip(path: Path, submission: Submission) -> None:
                 continue
             try:
                 submission.files[name] = archive.read(info)[:MAX_FILE_BYTES + 1]
-            except (zipfile.BadZipFile, OSError, RuntimeError) as error:  # RuntimeError: encrypted
+            except Exception as error:  # a bad CRC, zlib.error (a corrupt stream), encrypted
                 submission.notes.append(f"{chosen} could not be read from the zip: {error}")
                 continue
             submission.chosen[name] = chosen

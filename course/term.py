@@ -35,10 +35,8 @@ import argparse
 import csv
 import json
 import os
-import shutil
 import subprocess
 import sys
-import tempfile
 import zipfile
 from collections import Counter
 from collections.abc import Sequence
@@ -48,6 +46,7 @@ from typing import Any
 
 from course import report
 from course.changes import unified_diff
+from course.scratch import remove_tree, temporary_folder
 from course.version import VERSION_FILE, grader_version
 
 METADATA_FILE = "submission_metadata.yml"
@@ -55,6 +54,8 @@ SCORES_CSV = "scores.csv"
 TESTS_CSV = "tests.csv"
 DIFFS = "diffs"
 STARTER_FOLDER = "_starter"
+CHANGED_CSV = "changed.csv"
+SIMILARITY_REPORT = "similarity.md"  # and similarity.csv beside it (course/similarity.py)
 TOP_MESSAGES = 3
 MAX_MESSAGE_CHARS = 300  # of a failure message's first line, in tests.csv
 TABLE_MESSAGE_CHARS = 110  # in the printed table
@@ -165,6 +166,13 @@ def _label(names: list[str]) -> str:
     return "+".join(parts)[:MAX_LABEL_CHARS]
 
 
+def _reserved_names() -> tuple[str, ...]:
+    """The names the batch's output uses beside the students' folders (OUT/) or among them
+    (OUT/diffs/): no submission may take one."""
+    return (DIFFS, STARTER_FOLDER, SCORES_CSV, STUDENTS_CSV, TESTS_CSV, CHANGED_CSV,
+            SIMILARITY_REPORT, Path(SIMILARITY_REPORT).with_suffix(".csv").name)
+
+
 def _submissions(folder: Path) -> list[Path]:
     return sorted(entry for entry in folder.iterdir()
                   if not entry.name.startswith((".", "__"))
@@ -176,6 +184,7 @@ def entries_in(folder: Path) -> list[Entry]:
     submissions), named from ``submission_metadata.yml`` where it names them."""
     metadata = read_metadata(folder)
     taken = {DIFFS}  # the diffs folder sits beside the students' folders
+    reserved = {name.casefold() for name in _reserved_names()}
     found = []
     for path in _submissions(folder):
         people = metadata.get(path.name, [])
@@ -184,6 +193,11 @@ def entries_in(folder: Path) -> list[Entry]:
                   file=sys.stderr)
         student = _label([person["name"] for person in people]) or \
             (path.stem if path.is_file() else path.name)
+        if student.casefold() in reserved:  # a submission named _starter, scores.csv, ...
+            renamed = f"{student}-submission"
+            print(f"note: {path.name} is named {renamed}: {student} is a name the batch's own "
+                  "output uses", file=sys.stderr)
+            student = renamed
         if student in taken:  # two "Ada Lovelace"s, or both "alice/" and "alice.zip"
             student = path.name if path.name not in taken else f"{student}_{path.name}"
         taken.add(student)
@@ -218,7 +232,8 @@ def read_scores(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         return []
     with path.open(newline="", encoding="utf-8") as source:
-        return list(csv.DictReader(source))
+        return [{key: report.read_cell(value) if isinstance(value, str) else value
+                 for key, value in row.items()} for row in csv.DictReader(source)]
 
 
 def merge_rows(old: list[dict[str, Any]], new: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -370,8 +385,8 @@ def unpack_release(release: Path, scratch: Path) -> Path:
 def grade_with_release(release: Path, argv: list[str]) -> tuple[int, str]:
     """Run ``python -m course.grade ARGV`` from the released autograder, so its own code, points
     file and version grade; returns (its exit status, the release's version)."""
-    with tempfile.TemporaryDirectory(prefix="release-") as scratch:
-        root = unpack_release(release, Path(scratch))
+    with temporary_folder(prefix="release-") as scratch:
+        root = unpack_release(release, scratch)
         label = grader_version(root)["version"]
         print(f"grading with release {label} ({release})", flush=True)
         done = subprocess.run([sys.executable, "-m", "course.grade", *argv], cwd=root,
@@ -404,8 +419,7 @@ def write_starters(diffs: Path, starters: dict[str, str]) -> None:
 def write_diffs(folder: Path, files: dict[str, bytes], starters: dict[str, str]) -> None:
     """The submitted files as graded, each with its ``.diff`` against the starter, in
     ``folder`` (replaced, so a regrade leaves nothing of an older submission)."""
-    if folder.exists():
-        shutil.rmtree(folder)
+    remove_tree(folder)
     if not files:
         return
     folder.mkdir(parents=True)
@@ -489,20 +503,16 @@ def tally_tests(results: dict[str, dict[str, Any]]) -> list[FailureTally]:
 
 
 def write_tests_csv(rows: list[FailureTally], path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as out:
-        writer = csv.DictWriter(out, fieldnames=TESTS_COLUMNS)
-        writer.writeheader()
-        for row in rows:
-            line: dict[str, Any] = {"test": row.test, "visibility": row.visibility,
-                                    "points": f"{row.points:g}", "students": row.students,
-                                    "failed": row.failed,
-                                    "not_implemented": row.not_implemented,
-                                    "skipped": row.skipped,
-                                    "passed": row.passed}
-            for i, (message, count) in enumerate(row.messages.most_common(TOP_MESSAGES), 1):
-                line[f"message_{i}"], line[f"count_{i}"] = message, count
-            writer.writerow(line)
+    lines = []
+    for row in rows:
+        line: dict[str, Any] = {"test": row.test, "visibility": row.visibility,
+                                "points": f"{row.points:g}", "students": row.students,
+                                "failed": row.failed, "not_implemented": row.not_implemented,
+                                "skipped": row.skipped, "passed": row.passed}
+        for i, (message, count) in enumerate(row.messages.most_common(TOP_MESSAGES), 1):
+            line[f"message_{i}"], line[f"count_{i}"] = message, count
+        lines.append(line)
+    report.write_csv(lines, path, TESTS_COLUMNS)
 
 
 @dataclass
