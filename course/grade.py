@@ -559,16 +559,19 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
 
 def limit_own_memory(megabytes: int) -> None:
     """Cap this process's address space at ``megabytes``, or at the container's memory where
-    that is less (where the OS allows it and it is not lower already)."""
+    that is less (where the OS allows it and it is not lower already). Only the soft limit
+    follows the container: the hard one stays at ``megabytes``, so a child can still take the
+    address-space limit it is given (``--memory-limit-mb``)."""
     try:
         import resource
     except ImportError:
         return
+    ceiling = megabytes * 1024 * 1024
     limit = min(megabytes, isolation.container_memory_mb() or megabytes) * 1024 * 1024
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     if soft == resource.RLIM_INFINITY or soft > limit:
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit if hard == resource.RLIM_INFINITY
-                                                 or hard > limit else hard))
+        hard = ceiling if hard == resource.RLIM_INFINITY or hard > ceiling else hard
+        resource.setrlimit(resource.RLIMIT_AS, (min(limit, hard), hard))
 
 
 def print_list(points_path: Path) -> int:

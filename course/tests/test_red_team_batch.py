@@ -293,7 +293,8 @@ def test_the_graders_own_memory_limit_fits_its_container(monkeypatch):
                         lambda _: (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
     monkeypatch.setattr(resource, "setrlimit", lambda _, limits: set_to.append(limits))
     grade.limit_own_memory(grade.GRADER_MEMORY_MB)
-    assert set_to == [(768 * 1024 * 1024, 768 * 1024 * 1024)]
+    # the hard limit stays, so a child may still raise its own to --memory-limit-mb
+    assert set_to == [(768 * 1024 * 1024, grade.GRADER_MEMORY_MB * 1024 * 1024)]
 
 
 # --- 4. no CSV cell is a formula ------------------------------------------------------------------
