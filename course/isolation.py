@@ -39,6 +39,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from course.scratch import remove_tree
+
 MODES = ("namespaces", "user-namespaces", "user", "none")
 SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same
 MAX_SLOTS = 64
@@ -218,6 +220,26 @@ def slots_folder() -> Path:
     if os.geteuid() == 0 and os.path.isdir("/run"):
         return Path("/run/course-grader-slots")
     return Path(f"/tmp/course-grader-slots-{os.geteuid()}")  # no sandbox uids without root
+
+
+def sweep_free_slots() -> None:
+    """Kill every process of a sandbox uid whose slot no grader holds: what the children of a
+    grading process that was killed still run (a held slot is a live grader's, and left alone).
+    Only root can; elsewhere this does nothing."""
+    if not hasattr(os, "geteuid") or os.geteuid() != 0 or not SLOTS.folder.is_dir():
+        return
+    for slot in range(MAX_SLOTS):
+        fd = os.open(SLOTS.folder / f"slot-{slot}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        try:
+            sweep(sandbox_uid(slot), None)
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
 
 
 SLOTS = Slots(slots_folder())
@@ -485,10 +507,7 @@ def remove_files_of(uid: int) -> None:
             try:
                 if entry.stat(follow_symlinks=False).st_uid != uid:
                     continue
-                if entry.is_dir(follow_symlinks=False):
-                    remove_tree(entry.path)
-                else:
-                    os.unlink(entry.path)
+                remove_tree(entry.path)  # any depth, never through a link
             except OSError:
                 pass
 
@@ -535,14 +554,6 @@ def _tree_bytes(folder: str, uid: int | None, seen: set[tuple[int, int]]) -> int
                     uid is None or info.st_uid == uid or info.st_mode & 0o001):
                 pending.append((entry.path, depth + 1))
     return total
-
-
-def remove_tree(path: str | Path) -> None:
-    """Remove ``path`` and everything below it, however deep (``shutil.rmtree`` recurses, and
-    fails on a few thousand nested folders or on paths past PATH_MAX; ``rm`` does not)."""
-    if os.path.lexists(path):
-        subprocess.run(["rm", "-rf", "--one-file-system", "--", str(path)], check=False,
-                       stdin=subprocess.DEVNULL, capture_output=True, timeout=600)
 
 
 def disk_bytes(workspace: Path, uid: int | None, namespace: str | None, *, shared: bool,
