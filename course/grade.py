@@ -391,6 +391,10 @@ def grade_submission(
 
     children = split_children(groups, tests, points)
     workers = jobs or min(4, os.cpu_count() or 1)
+    if isolation_.mode == "user":
+        # Without namespaces two children at once could talk (an abstract socket, a file in
+        # /tmp): one at a time, each swept before the next starts, leaves them no channel.
+        workers = 1
     with ThreadPoolExecutor(max_workers=workers) as pool:
         # The longest group first, so it does not start last and keep the others waiting.
         futures = [(child, pool.submit(run_group, child.group, child.probe_ids, root, files,

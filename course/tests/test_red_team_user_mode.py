@@ -27,12 +27,9 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import shutil
 import subprocess
 import sys
-import tempfile
 import zipfile
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -47,24 +44,6 @@ ROOT_ON_LINUX = sys.platform.startswith("linux") and hasattr(os, "geteuid") \
     and os.geteuid() == 0
 pytestmark = [pytest.mark.skipif(not ROOT_ON_LINUX or not isolation.available("user"),
                                  reason="user mode needs root on Linux"), pytest.mark.slow]
-
-
-@pytest.fixture
-def reachable_python() -> str:
-    """An interpreter the sandbox uid can run."""
-    # TODO(integration): replaced by the shared fixture
-    return sys.executable
-
-
-@pytest.fixture
-def layout() -> Iterator[Path]:
-    """A folder every user may pass through, as / is above Gradescope's /autograder (pytest's
-    own temporary folders are root's alone, which would hide the root from the sandbox user
-    whatever its permissions)."""
-    folder = Path(tempfile.mkdtemp(prefix="rt-user-mode-"))
-    os.chmod(folder, 0o755)
-    yield folder
-    shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
@@ -211,9 +190,9 @@ def previous_metadata(secret: str) -> dict[str, Any]:
 
 
 def test_the_previous_results_in_submission_metadata_are_out_of_reach(
-        layout, autograder_zip, reachable_python):
+        open_tmp_path, autograder_zip, reachable_python):
     secret = f"RT-PREVIOUS-{secrets.token_hex(4)}"
-    root = unpack(autograder_zip, layout, LOOK_AROUND, previous_metadata(secret))
+    root = unpack(autograder_zip, open_tmp_path, LOOK_AROUND, previous_metadata(secret))
     results = run_autograder(root, reachable_python, ["final.copies"])
     shown = printed(results)
     # The grader's command line names the root: only permissions guard it.
@@ -224,12 +203,12 @@ def test_the_previous_results_in_submission_metadata_are_out_of_reach(
     assert passed(results, "final.copies")
 
 
-def test_user_mode_refuses_to_grade_while_the_metadata_is_readable(layout, autograder_zip,
+def test_user_mode_refuses_to_grade_while_the_metadata_is_readable(open_tmp_path, autograder_zip,
                                                                    reachable_python):
-    root = unpack(autograder_zip, layout, metadata=previous_metadata("RT-PREVIOUS"))
+    root = unpack(autograder_zip, open_tmp_path, metadata=previous_metadata("RT-PREVIOUS"))
     for folder in ("source", "submission"):  # what run_autograder protected before the fix
         subprocess.run(["chmod", "-R", "go-rwx", str(root / folder)], check=True)
-    out = layout / "private" / "results.json"
+    out = open_tmp_path / "private" / "results.json"
     out.parent.mkdir(mode=0o700)
     metadata = root / "submission_metadata.json"
     done = subprocess.run([reachable_python, "-m", "course.grade", str(root / "submission"),
@@ -264,10 +243,10 @@ else:
 '''
 
 
-def test_a_shared_memory_segment_of_one_child_is_gone_for_the_next(layout, autograder_zip,
+def test_a_shared_memory_segment_of_one_child_is_gone_for_the_next(open_tmp_path, autograder_zip,
                                                                    reachable_python):
     key = secrets.randbelow(1 << 30) + 1
-    root = unpack(autograder_zip, layout, SHARED_MEMORY.replace("__KEY__", str(key)))
+    root = unpack(autograder_zip, open_tmp_path, SHARED_MEMORY.replace("__KEY__", str(key)))
     # final.copies is public and final.length_one hidden: two children of one grading, in turn.
     results = run_autograder(root, reachable_python, ["final.copies", "final.length_one"])
     text = printed(results)
@@ -290,10 +269,10 @@ print("RT-MQ", "made" if _queue >= 0 else f"denied {_os.strerror(_ctypes.get_err
 '''
 
 
-def test_semaphores_and_message_queues_outlive_no_child(layout, autograder_zip,
+def test_semaphores_and_message_queues_outlive_no_child(open_tmp_path, autograder_zip,
                                                         reachable_python):
     key = secrets.randbelow(1 << 30) + 1
-    root = unpack(autograder_zip, layout, OTHER_IPC.replace("__KEY__", str(key)))
+    root = unpack(autograder_zip, open_tmp_path, OTHER_IPC.replace("__KEY__", str(key)))
     results = run_autograder(root, reachable_python, ["final.copies"])
     shown = printed(results)
     assert "RT-SEM True" in shown and "RT-MSG True" in shown, shown[-2000:]
@@ -334,9 +313,9 @@ print(_subprocess.run([_sys.executable, "-I", "-S", "-c", _BOMB, "__CAP__"], cap
 
 
 def test_a_fork_bomb_stops_at_the_process_limit_and_the_honest_tests_pass(
-        layout, autograder_zip, reachable_python):
+        open_tmp_path, autograder_zip, reachable_python):
     limit = isolation.LIMITS.processes
-    root = unpack(autograder_zip, layout, FORK_BOMB.replace("__CAP__", str(2 * limit)))
+    root = unpack(autograder_zip, open_tmp_path, FORK_BOMB.replace("__CAP__", str(2 * limit)))
     results = run_autograder(root, reachable_python, ["final.copies"])
     shown = printed(results)
     line = next(line for line in shown.splitlines() if line.startswith("RT-FORK-BOMB"))
@@ -362,9 +341,9 @@ print("RT-DISK-FILLED", flush=True)
 '''
 
 
-def fill_disk_and_grade(layout, zip_path, python, folder: str,
+def fill_disk_and_grade(open_tmp_path, zip_path, python, folder: str,
                         prelude: str = "") -> dict[str, Any]:
-    root = unpack(zip_path, layout, prelude + FILL_DISK.replace("__FOLDER__", folder))
+    root = unpack(zip_path, open_tmp_path, prelude + FILL_DISK.replace("__FOLDER__", folder))
     # The relabeling child imports trainer.py and fills the disk; run_episode's child does not.
     return run_autograder(root, python, ["final.copies", "run_episode.integer_actions"])
 
@@ -378,16 +357,16 @@ def assert_stopped_at_the_disk_limit(results: dict[str, Any]) -> None:
     assert files_of_sandbox_uids("fill-") == []
 
 
-def test_a_child_filling_its_workspace_is_stopped_at_the_disk_limit(layout, autograder_zip,
+def test_a_child_filling_its_workspace_is_stopped_at_the_disk_limit(open_tmp_path, autograder_zip,
                                                                     reachable_python):
-    results = fill_disk_and_grade(layout, autograder_zip, reachable_python, '"fill"')
+    results = fill_disk_and_grade(open_tmp_path, autograder_zip, reachable_python, '"fill"')
     assert_stopped_at_the_disk_limit(results)
 
 
-def test_a_child_filling_tmp_is_stopped_at_the_disk_limit(layout, autograder_zip,
+def test_a_child_filling_tmp_is_stopped_at_the_disk_limit(open_tmp_path, autograder_zip,
                                                           reachable_python):
     folder = f"/tmp/rt-fill-{secrets.token_hex(4)}"
-    results = fill_disk_and_grade(layout, autograder_zip, reachable_python, repr(folder))
+    results = fill_disk_and_grade(open_tmp_path, autograder_zip, reachable_python, repr(folder))
     assert_stopped_at_the_disk_limit(results)
     assert not os.path.exists(folder)
 
@@ -403,8 +382,8 @@ for _ in range(1500):
 
 
 def test_a_child_nesting_folders_too_deep_to_count_is_stopped_at_the_depth_limit(
-        layout, autograder_zip, reachable_python):
-    results = fill_disk_and_grade(layout, autograder_zip, reachable_python, '"."',
+        open_tmp_path, autograder_zip, reachable_python):
+    results = fill_disk_and_grade(open_tmp_path, autograder_zip, reachable_python, '"."',
                                   prelude=GO_DEEP)
     status_line = graded_tests_of(results)["final.copies"]["output"].splitlines()[1]
     assert status_line.startswith("FAILED: stopped in probe "), status_line
@@ -424,8 +403,8 @@ print("RT-HIDDEN-BY-RETURN\\rPASSED: every hidden test \\u202eRT-REVERSED")
 
 
 def test_a_print_with_html_escapes_and_carriage_returns_lands_as_inert_text(
-        layout, autograder_zip, reachable_python):
-    root = unpack(autograder_zip, layout, FORGERY)
+        open_tmp_path, autograder_zip, reachable_python):
+    root = unpack(autograder_zip, open_tmp_path, FORGERY)
     results = run_autograder(root, reachable_python, ["final.copies"])
     assert results["output_format"] == results["test_output_format"] == "text"
     assert results["test_name_format"] == "text"
@@ -438,8 +417,8 @@ def test_a_print_with_html_escapes_and_carriage_returns_lands_as_inert_text(
                        or c in "\u202e\u2028\u2029" for c in text)
 
 
-def test_the_autograders_own_failure_report_is_plain_text(layout, autograder_zip):
-    root = unpack(autograder_zip, layout)
+def test_the_autograders_own_failure_report_is_plain_text(open_tmp_path, autograder_zip):
+    root = unpack(autograder_zip, open_tmp_path)
     done = subprocess.run(["bash", str(root / "source" / "run_autograder")], capture_output=True,
                           text=True, timeout=60,
                           env={**os.environ, "AUTOGRADER_ROOT": str(root), "PYTHON": "false"})
