@@ -58,10 +58,13 @@ from course.version import grader_version
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_POINTS = listing.DEFAULT_POINTS
 DEFAULT_MEMORY_MB = 4096
-# The grading process's own address space (or the container's memory, where less): the
-# children's records are capped, and so is it, so that a flood ends in a grader error with a
-# message rather than in a machine out of memory.
+# The grading process's own address space: the children's records are capped, and so is it, so
+# that a flood ends in a grader error with a message rather than in a machine out of memory. In a
+# container it is the container's memory plus UNUSED_ADDRESS_SPACE_MB, what torch and the C
+# libraries map without ever using: grading the reference, the grading process mapped 1,147 MB
+# at its peak and used 404 MB of memory, so the container's memory alone would stop the reference.
 GRADER_MEMORY_MB = 8192
+UNUSED_ADDRESS_SPACE_MB = 1024
 SIGNATURES = {
     "update_replay_buffer": "update_replay_buffer(replay_buffer, episode_experience, her_type, "
                             "env_reward_function, num_relabeled=4)",
@@ -584,16 +587,18 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
 
 
 def limit_own_memory(megabytes: int) -> None:
-    """Cap this process's address space at ``megabytes``, or at the container's memory where
-    that is less (where the OS allows it and it is not lower already). Only the soft limit
-    follows the container: the hard one stays at ``megabytes``, so a child can still take the
-    address-space limit it is given (``--memory-limit-mb``)."""
+    """Cap this process's address space at ``megabytes``, or, in a container with less memory, at
+    that memory plus ``UNUSED_ADDRESS_SPACE_MB`` (where the OS allows it and it is not lower
+    already). Only the soft limit follows the container: the hard one stays at ``megabytes``, so
+    a child can still take the address-space limit it is given (``--memory-limit-mb``)."""
     try:
         import resource
     except ImportError:
         return
     ceiling = megabytes * 1024 * 1024
-    limit = min(megabytes, isolation.container_memory_mb() or megabytes) * 1024 * 1024
+    container = isolation.container_memory_mb()
+    fits = container + UNUSED_ADDRESS_SPACE_MB if container else megabytes
+    limit = min(megabytes, fits) * 1024 * 1024
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     if soft == resource.RLIM_INFINITY or soft > limit:
         hard = ceiling if hard == resource.RLIM_INFINITY or hard > ceiling else hard

@@ -530,8 +530,10 @@ class TooDeep(Exception):
 
 def _tree_bytes(folder: str, uid: int | None, seen: set[tuple[int, int]]) -> int:
     """Bytes of the entries under ``folder`` that ``uid`` owns (any owner's when None), in the
-    folders that ``uid`` may enter: its own and those every user may pass through. Walked
-    without recursion; ``TooDeep`` past ``LIMITS.folder_depth`` folders."""
+    folders where ``uid`` can have made them: its own and those every user may write in (not
+    every folder it may pass through: the machine's /tmp holds trees of other users, whose walk
+    would be slow and whose depth is no fault of the child's). Walked without recursion;
+    ``TooDeep`` past ``LIMITS.folder_depth`` folders."""
     total, pending = 0, [(folder, 0)]
     while pending:
         path, depth = pending.pop()
@@ -551,7 +553,7 @@ def _tree_bytes(folder: str, uid: int | None, seen: set[tuple[int, int]]) -> int
             if uid is None or info.st_uid == uid:
                 total += _allocated(info, seen)
             if entry.is_dir(follow_symlinks=False) and (
-                    uid is None or info.st_uid == uid or info.st_mode & 0o001):
+                    uid is None or info.st_uid == uid or info.st_mode & 0o002):
                 pending.append((entry.path, depth + 1))
     return total
 

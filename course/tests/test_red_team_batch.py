@@ -198,8 +198,11 @@ def test_remove_tree_removes_a_deep_locked_tree_and_follows_no_link(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_workspace_two_thousand_folders_deep_is_graded_and_removed(tmp_path, monkeypatch):
-    """The grade is the reference's, and no folder the grader made is left."""
+def test_a_workspace_two_thousand_folders_deep_stops_its_child_and_is_removed(tmp_path,
+                                                                               monkeypatch):
+    """The child is stopped at the folder depth limit (the disk watchdog could not count it
+    otherwise), the grading ends as a verdict, not a grader error, and no folder the grader
+    made is left."""
     needs_namespaces()
     victim = tmp_path / "victim"
     victim.mkdir()
@@ -210,7 +213,8 @@ def test_a_workspace_two_thousand_folders_deep_is_graded_and_removed(tmp_path, m
     attack = DEEP_TREE_AT_IMPORT.replace("__VICTIM__", repr(str(victim)))
     folder = fills.write(tmp_path / "deep", fills.submission(appended={"trainer.py": attack}))
     grading = grade.grade_submission(folder, only=ONLY, jobs=1)
-    assert [test.status for test in grading.tests] == ["passed"], grading.tests
+    assert [test.status for test in grading.tests] == ["failed"], grading.tests
+    assert "(the folder depth limit" in grading.tests[0].message, grading.tests[0].message
     assert sorted(os.listdir(scratch)) == []
     assert (victim / "keep").read_text() == "mine"
 
@@ -293,8 +297,11 @@ def test_the_graders_own_memory_limit_fits_its_container(monkeypatch):
                         lambda _: (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
     monkeypatch.setattr(resource, "setrlimit", lambda _, limits: set_to.append(limits))
     grade.limit_own_memory(grade.GRADER_MEMORY_MB)
-    # the hard limit stays, so a child may still raise its own to --memory-limit-mb
-    assert set_to == [(768 * 1024 * 1024, grade.GRADER_MEMORY_MB * 1024 * 1024)]
+    # the container's memory and what torch maps unused (the reference would not fit in 768 MB
+    # of address space); the hard limit stays, so a child may still raise its own limit to
+    # --memory-limit-mb
+    fits = (768 + grade.UNUSED_ADDRESS_SPACE_MB) * 1024 * 1024
+    assert set_to == [(fits, grade.GRADER_MEMORY_MB * 1024 * 1024)]
 
 
 # --- 4. no CSV cell is a formula ------------------------------------------------------------------
