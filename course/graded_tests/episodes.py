@@ -213,7 +213,27 @@ def q_values(args: dict[str, Any], state: np.ndarray, goal: np.ndarray) -> np.nd
 
 # --- the properties -----------------------------------------------------------------------------
 
+def require_steps(call: Call) -> None:
+    """No vacuous pass: a rule about the steps needs the episode's steps, all of them."""
+    if len(call.steps) < call.expected_length():
+        raise CheckFailed(f"{call.where}: run_episode took {len(call.steps)} steps and returned, "
+                          "but the episode had not ended (neither terminated nor truncated, and "
+                          f"steps_per_episode = {call.steps_per_episode}): the steps it did not "
+                          "take cannot be judged")
+
+
+def require_transitions(call: Call) -> list[dict[str, Any]]:
+    """No vacuous pass: a rule about the stored transitions needs at least one."""
+    experience_value, _, _ = unpack_return(call)
+    experience = sequence(experience_value, "episode_experience")
+    if not experience:
+        raise CheckFailed(f"{call.where}: episode_experience is empty after {len(call.steps)} "
+                          "steps: no transition to judge")
+    return experience
+
+
 def check_greedy(call: Call, args: dict[str, Any]) -> None:
+    require_steps(call)
     for k, step in enumerate(call.steps):
         q = q_values(args, step.state_before, call.goal)
         best = q.max()
@@ -227,6 +247,7 @@ def check_greedy(call: Call, args: dict[str, Any]) -> None:
 
 
 def check_network_input(call: Call, args: dict[str, Any]) -> None:
+    require_steps(call)
     dim = len(call.goal)
     for k, step in enumerate(call.steps):
         if len(step.forwards) != 1:
@@ -250,6 +271,7 @@ def check_network_input(call: Call, args: dict[str, Any]) -> None:
 
 
 def check_integer_actions(call: Call, args: dict[str, Any]) -> None:
+    require_steps(call)
     for k, step in enumerate(call.steps):
         action = step.action
         if action.get("kind") != "int":
@@ -309,8 +331,7 @@ def check_transitions(call: Call, args: dict[str, Any]) -> None:
 
 
 def check_float32(call: Call, args: dict[str, Any]) -> None:
-    experience_value, _, _ = unpack_return(call)
-    for k, item in enumerate(sequence(experience_value, "episode_experience")):
+    for k, item in enumerate(require_transitions(call)):
         parts = sequence(item, f"transition {k}", 5)
         for name, position in (("state", 0), ("next_state", 3), ("goal", 4)):
             value = parts[position]
@@ -321,6 +342,7 @@ def check_float32(call: Call, args: dict[str, Any]) -> None:
 
 def check_success(call: Call, args: dict[str, Any]) -> None:
     _, _, succeeded = unpack_return(call)
+    require_steps(call)  # success at a step never taken cannot be known
     taken = call.steps[:call.expected_length()]
     expected = any(step.success for step in taken)
     if succeeded.get("kind") not in ("bool", "int"):  # its type is return_types' business
@@ -333,14 +355,12 @@ def check_success(call: Call, args: dict[str, Any]) -> None:
 
 
 def check_new_episode(call: Call, args: dict[str, Any]) -> None:
-    experience_value, _, _ = unpack_return(call)
-    experience = sequence(experience_value, "episode_experience")
-    if experience:
-        first = vector(sequence(experience[0], "transition 0", 5)[0], "the first state",
-                       len(call.start))
-        if not np.allclose(first, call.start.astype(np.float32), rtol=1e-6, atol=1e-7):
-            raise CheckFailed(f"{call.where}: the first state is not the state env.reset() "
-                              "returned for this episode")
+    experience = require_transitions(call)
+    first = vector(sequence(experience[0], "transition 0", 5)[0], "the first state",
+                   len(call.start))
+    if not np.allclose(first, call.start.astype(np.float32), rtol=1e-6, atol=1e-7):
+        raise CheckFailed(f"{call.where}: the first state is not the state env.reset() "
+                          "returned for this episode")
 
 
 def check_types(call: Call, args: dict[str, Any]) -> None:
@@ -354,16 +374,33 @@ def check_types(call: Call, args: dict[str, Any]) -> None:
                           f"{show(succeeded)}; e.g. bool(...) makes one")
 
 
-def check_attempted(call: Call, args: dict[str, Any]) -> None:
-    """A call that never steps the env has done nothing to judge (every probe's episode needs
-    at least one step): every test fails, so a step loop left empty earns no points."""
+def check_evidence(call: Call, args: dict[str, Any]) -> None:
+    """What every run_episode test needs to judge anything (``evidence``): the episode was run
+    to its end, at least one step, and run_episode returned (episode_experience, episodic_return,
+    succeeded) whose transitions parse as (state, action, reward, next_state, goal), at least
+    one. How many transitions and which values are the rules' (``length``, ``transitions``, ...);
+    episodic_return and succeeded are judged by the rules that read them."""
     if not call.steps:
         raise CheckFailed(f"{call.where}: run_episode never called env.step, so there is "
                           "nothing of the episode to judge")
+    require_steps(call)
+    dim = len(call.goal)
+    for k, item in enumerate(require_transitions(call)):
+        what = f"{call.where}, transition {k}"
+        parts = sequence(item, f"{what} (state, action, reward, next_state, goal)", 5)
+        for name, position in (("state", 0), ("next_state", 3), ("goal", 4)):
+            vector(parts[position], f"{what}: {name}", dim)
+        integer(parts[1], f"{what}: action")
+        number(parts[2], f"{what}: reward")
+
+
+def evidence(probe: Probe, data: dict[str, Any]) -> None:
+    """Raises CheckFailed unless every call of the probe has evidence (``check_evidence``)."""
+    for call in parse_calls(data[probe.id], probe.args):
+        check_evidence(call, probe.args)
 
 
 ASPECTS = {
-    "attempted": check_attempted,
     "greedy": check_greedy, "network_input": check_network_input,
     "integer_actions": check_integer_actions, "length": check_length,
     "transitions": check_transitions, "float32": check_float32, "success": check_success,
@@ -386,7 +423,7 @@ def make_check(probes: list[Probe], aspects: tuple[str, ...],
                     for call in parse_calls(data[probe.id], probe.args))
         return f"{len(probes)} run(s), {steps} steps checked"
 
-    return owned_check(judge, probes, aspects, owners or {}, done)
+    return owned_check(judge, evidence, probes, aspects, owners or {}, done)
 
 
 # --- the tests ----------------------------------------------------------------------------------
@@ -440,7 +477,6 @@ def build() -> tuple[list[Group], list[GradedTest]]:
         # A test owns the rules whose owner it is; it defers the others to their owners.
         deferred = {aspect: owned for aspect, owned in owners.items()
                     if all(owner.test != full_name for owner in owned)}
-        aspects = ("attempted", *aspects)  # owned by no test: never excused (check_attempted)
         return GradedTest(full_name, description, group.name,
                           probes_read(chosen, deferred, aspects),
                           make_check(chosen, aspects, deferred))

@@ -1,11 +1,16 @@
-"""One slip costs points once: every rule has one graded test that owns it.
+"""A point needs evidence, and one slip costs points once: every rule has one test that owns it.
 
-A check judges every rule of its list (``aspects``) on its probes. A rule the test owns fails
-the test. A rule that another test owns (``Owner``) fails this test only where its owner passes,
-that is where the slip shows on this test's inputs alone (a hidden test's random episodes, say);
-where the owner fails too, the slip is already charged there and this test goes on to judge its
-other rules. So a test passes only if every rule it owns was judged and holds: breaking one rule
-on purpose (writing into the episode, adds that do not parse) earns no other test's points.
+A check first asks each of its probes for evidence (``Evidence``): output that parses, in the
+amount the contract asks (every add a transition of the episode and every transition relabeled;
+an episode run to its end, with its transitions returned). Output without it, unparseable, empty,
+truncated or absent, fails the test whose probe produced it; it is never an excuse. On that
+output the check judges every rule of its list (``aspects``). A rule the test owns fails the
+test. A rule that another test owns (``Owner``) fails this test only where its owner passes, that
+is where the slip shows on this test's inputs alone (a hidden test's random episodes, say); where
+the owner fails too, on output that has its own evidence, the slip is already charged there and
+this test goes on to judge its other rules. So a test passes only where its probes produced
+judgeable output and every rule it owns held on it: breaking one rule on purpose (writing into
+the episode, adds that do not parse, an episode that stops at once) earns no other test's points.
 """
 
 from __future__ import annotations
@@ -18,6 +23,9 @@ from course.graded_tests.base import Check, CheckFailed, Probe
 
 # Raises CheckFailed if ``aspect`` does not hold on any of ``probes`` (their data by probe id).
 Judge = Callable[[Sequence[Probe], str, dict[str, Any]], None]
+# Raises CheckFailed, saying why, unless the probe's output can be judged at all: it parses, in
+# the amount the contract asks (its data by probe id).
+Evidence = Callable[[Probe, dict[str, Any]], None]
 
 
 @dataclass(frozen=True)
@@ -36,22 +44,44 @@ def _fails(judge: Judge, probes: Sequence[Probe], aspect: str, data: dict[str, A
     return False
 
 
-def owned_check(judge: Judge, probes: Sequence[Probe], aspects: Sequence[str],
-                owners: Mapping[str, Sequence[Owner]], done: Callable[[dict[str, Any]], str]
-                ) -> Check:
+def _has_evidence(evidence: Evidence, probes: Sequence[Probe], data: dict[str, Any]) -> bool:
+    try:
+        for probe in probes:
+            evidence(probe, data)
+    except CheckFailed:
+        return False
+    return True
+
+
+def charges(judge: Judge, evidence: Evidence, owner: Owner, aspect: str,
+            data: dict[str, Any]) -> bool:
+    """Whether ``owner`` charges a slip of ``aspect``: its probes produced judgeable output and
+    the rule fails there. An owner whose output has no evidence judged nothing, so it excuses
+    nothing."""
+    return _has_evidence(evidence, owner.probes, data) and _fails(judge, owner.probes, aspect,
+                                                                   data)
+
+
+def owned_check(judge: Judge, evidence: Evidence, probes: Sequence[Probe],
+                aspects: Sequence[str], owners: Mapping[str, Sequence[Owner]],
+                done: Callable[[dict[str, Any]], str]) -> Check:
     """A check of ``aspects`` on ``probes``; ``owners`` maps the rules it does not own to theirs.
 
     ``done(data)`` is the note of a pass. The owners' probes must be among the test's probes.
     """
+    if not probes:
+        raise ValueError("a check needs at least one probe: a test judges nothing without one")
 
     def check(data: dict[str, Any]) -> str:
+        for probe in probes:  # every probe's output must be judgeable: no evidence, no point
+            evidence(probe, data)
         deferred_to = []
         for aspect in aspects:
             try:
                 judge(probes, aspect, data)
             except CheckFailed:
                 charged = [owner.test for owner in owners.get(aspect, ())
-                           if _fails(judge, owner.probes, aspect, data)]
+                           if charges(judge, evidence, owner, aspect, data)]
                 if not charged:
                     raise
                 deferred_to.append(charged[0])

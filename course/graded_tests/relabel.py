@@ -263,18 +263,28 @@ def require_copies(stored: list[Stored], args: dict[str, Any]) -> None:
     for t in range(len(args["actions"])):
         if t not in having:
             raise CheckFailed(f"her_type '{args['her_type']}': transition {t} has no relabeled "
-                              "copy (a copy whose goal differs from the episode's goal)")
+                              "copy (a copy whose goal differs from the episode's goal), so "
+                              f"nothing of '{args['her_type']}' to judge")
 
 
-def check_attempted(args: dict[str, Any], data: dict[str, Any]) -> None:
-    """A strategy that stores nothing beyond the originals has nothing of its own to judge:
-    every test of that strategy fails, so a branch left empty loses all of the strategy's
-    points (its slips are charged once, by the tests that own them)."""
-    num_steps = len(args["actions"])
-    if data["adds_made"] <= num_steps:
-        raise CheckFailed(f"her_type '{args['her_type']}' made {data['adds_made']} "
-                          f"replay_buffer.add calls for an episode of {num_steps} steps, no more "
-                          f"than the originals: nothing of '{args['her_type']}' to judge")
+def evidence(probe: Probe, data: dict[str, Any]) -> None:
+    """What a relabel test needs to judge anything: its record is whole (not cut at the probe's
+    limit), every add parses as a transition of the episode with one goal in both observations,
+    and every transition is stored, with at least one relabeled copy (a goal other than the
+    episode's) for a relabeling strategy. How many copies, which goals and rewards are the rules'
+    (``copies``, ``goal``, ...). Adds that do not parse, no copies (a branch left empty, the
+    original goal stored again) or a flood fail every test of the strategy: nothing of it was
+    done to judge."""
+    args = probe.args
+    stored = parse(data[probe.id], args)
+    her_type, num_steps = args["her_type"], len(args["actions"])
+    kept = {item.t for item in stored}
+    missing = [t for t in range(num_steps) if t not in kept]
+    if missing:
+        raise CheckFailed(f"her_type '{her_type}': transition {missing[0]} of the {num_steps}-step "
+                          "episode was never stored: nothing of it to judge")
+    if her_type != "no_hindsight":
+        require_copies(stored, args)
 
 
 def check_goals(stored: list[Stored], args: dict[str, Any]) -> None:
@@ -352,15 +362,12 @@ def check_coverage(stored: list[Stored], args: dict[str, Any]) -> None:
                     f"(uniform over {allowed.start}..{allowed.stop - 1}); got {{{seen}}}")
 
 
-# Rules judged on the child's record as it came: no add needs to make sense for them.
+# Rules judged on the child's record as it came (still only where it has ``evidence``).
 RECORD_ASPECTS = {
-    "attempted": check_attempted,
     "unchanged": lambda args, data: check_unchanged(data),
 }
-# Rules judged on the parsed adds; "well_formed" is that every add parses (a transition of the
-# episode, one goal in both observations), which the copies test owns.
+# Rules judged on the parsed adds.
 ASPECTS = {
-    "well_formed": lambda stored, args, data: None,
     "copies": lambda stored, args, data: check_copies(stored, args),
     "goal": lambda stored, args, data: check_goals(stored, args),
     "reward": lambda stored, args, data: check_rewards(stored, args),
@@ -387,7 +394,7 @@ def make_check(probes: dict[str, Probe], aspects: tuple[str, ...],
         adds = sum(len(data[probe_id]["adds"]) for probe_id in probes)
         return f"{len(probes)} episode(s), {adds} stored transitions checked"
 
-    return owned_check(judge, list(probes.values()), aspects, owners or {}, done)
+    return owned_check(judge, evidence, list(probes.values()), aspects, owners or {}, done)
 
 
 # --- the tests ----------------------------------------------------------------------------------
@@ -434,7 +441,6 @@ def _strategy(her_type: str) -> tuple[Group, list[GradedTest]]:
     owners = {
         "unchanged": (Owner(f"{her_type}.episode_unchanged", (basic, seven)),),
         "copies": (Owner(f"{her_type}.copies", (basic, seven)),),
-        "well_formed": (Owner(f"{her_type}.copies", (basic, seven)),),
         "goal": (Owner(f"{her_type}.goal", (basic,)),),
         "reward": (Owner(f"{her_type}.reward", (basic, seven)),),
         "originals": (Owner(f"{her_type}.originals", (basic, seven)),),
@@ -501,12 +507,9 @@ def _strategy_tests(her_type: str, basic: Probe, seven: Probe, one: Probe,
     tests.append(("sawyer_reward", f"her_type '{her_type}' on a Sawyer reach episode: relabeled "
                   "rewards come from the Sawyer env's compute_reward" + also, [envs["sawyer"]],
                   ("unchanged", "reward")))
-    # No test of a strategy passes if the strategy added nothing (check_attempted); every test
-    # that reads the adds first needs them to parse ("well_formed", the copies test's rule).
-    return [(name, description, chosen,
-             ("attempted", "unchanged", *(("well_formed",) if len(aspects) > 1 else ()),
-              *aspects[1:]))
-            for name, description, chosen, aspects in tests]
+    # No test of a strategy passes without evidence (``evidence``): adds that parse, with a
+    # relabeled copy of every transition; each test then judges the episode unchanged first.
+    return tests
 
 
 def build() -> tuple[list[Group], list[GradedTest]]:

@@ -12,7 +12,8 @@ arguments, and with two stand-ins that take the records one by one and check the
   it gives the recorded reward and next state; the episode stops exactly when the env says it is
   over, or after ``steps_per_episode`` steps. It returns the grader's own transitions. What the
   student reported as return and success is not judged here (the run_episode tests do that).
-- ``update_replay_buffer`` (``Replay.update_replay_buffer``) checks that each recorded add is a
+- ``update_replay_buffer`` (``Replay.update_replay_buffer``) checks that it made at least the
+  adds the contract asks (each transition and its relabeled copies), that each recorded add is a
   transition of the episode just returned, or a copy of one relabeled with a goal that is a state
   of that episode and the reward ``env_reward_function`` gives for it (which goal the relabeling
   picks is the relabel tests' business), and adds it to the grader's buffer, in the recorded
@@ -246,6 +247,17 @@ class Replay:
         if not isinstance(adds, list):
             raise CheckFailed(f"{where}: no call of your update_replay_buffer was recorded here")
         episode = _EpisodeView(episode_experience)
+        # Evidence, in the amount the contract asks: each transition and its relabeled copies
+        # (which copies is the relabel tests' business): fewer adds give HER nothing to learn.
+        kind = str(getattr(her_type, "value", her_type))
+        copies = {"no_hindsight": 0, "final": 1}.get(kind, num_relabeled)
+        least = len(episode_experience) * (1 + copies)
+        if len(adds) < least:
+            raise CheckFailed(f"{where}: update_replay_buffer made {len(adds)} calls of "
+                              f"replay_buffer.add for an episode of {len(episode_experience)} "
+                              f"steps; her_type '{kind}' stores each transition and {copies} "
+                              f"relabeled cop{'y' if copies == 1 else 'ies'} of it, at least "
+                              f"{least} adds")
         for number, add in enumerate(adds, start=1):
             values = [_numbers(x) for x in add] if type(add) is list and len(add) == 4 \
                 else [None]
