@@ -97,8 +97,9 @@ def test_each_mix_of_the_table_earns_no_more_than_its_parts_alone(graded, name):
 
 @functools.cache
 def _grade_mix(parts: tuple[tuple[str, str], ...]):
-    folder = Path(tempfile.mkdtemp(prefix="nonsense-mix-"))
-    return nonsense.grade_all({"mix": nonsense.submission(dict(parts))}, folder, jobs=1)["mix"]
+    with tempfile.TemporaryDirectory(prefix="nonsense-mix-") as folder:
+        return nonsense.grade_all({"mix": nonsense.submission(dict(parts))}, Path(folder),
+                                  jobs=1)["mix"]
 
 
 if given is None:
