@@ -20,6 +20,8 @@ import ast
 import difflib
 from dataclasses import dataclass
 
+from course.markers import parse_python
+
 DEFINITIONS = (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
 BLOCKS = ("body", "orelse", "finalbody", "handlers", "cases")  # fields holding statement lists
 
@@ -131,7 +133,7 @@ def changes_outside_regions(starter: str, submitted: str) -> list[Change] | None
     """Every top-level statement that differs from the starter outside its solution regions, or
     None when the submission is not valid Python."""
     try:
-        given_tree, submitted_tree = ast.parse(starter), ast.parse(submitted)
+        given_tree, submitted_tree = parse_python(starter), parse_python(submitted)
     except (SyntaxError, ValueError):
         return None
     _strip_docstrings(given_tree)

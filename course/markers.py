@@ -33,8 +33,21 @@ import ast
 import json
 import re
 import textwrap
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
+
+# CPython 3.11 keeps the recursion depth of its syntax-tree conversion per interpreter, not per
+# thread: two threads in ast.parse at once can raise "SystemError: AST constructor recursion
+# depth mismatch". Graders that run in threads (the batch, the tests) parse under this lock.
+AST_PARSE_LOCK = threading.Lock()
+
+
+def parse_python(text: str, filename: str = "<unknown>") -> ast.Module:
+    """``ast.parse``, one thread at a time (``AST_PARSE_LOCK``)."""
+    with AST_PARSE_LOCK:
+        return ast.parse(text, filename=filename)
+
 
 BEGIN_SOLUTION = "# BEGIN SOLUTION"
 END_SOLUTION = "# END SOLUTION"
@@ -209,7 +222,7 @@ def find_regions(text: str, path: str) -> list[Region]:
 def _functions(text: str, path: str) -> list[tuple[int, int, str]]:
     """(first line, last line, name) of every function, 1-based, from the source's syntax tree."""
     try:
-        tree = ast.parse(text, filename=path)
+        tree = parse_python(text, path)
     except SyntaxError as problem:
         raise MarkerErrors([MarkerError(path, problem.lineno or 1,
                                         f"not valid Python: {problem.msg}")]) from None
