@@ -1,7 +1,9 @@
 """Course tooling: submissions that fake learning get nothing for the training test.
 
-Each fake relabels nothing (its 'final' region is empty, so 6 bits is not learned in 100 epochs)
-and then tries to make the training test pass anyway, as a student who reads the handout might:
+Each fake relabels every transition with a goal that teaches nothing (the state the transition
+just left, ``LEFT_STATE_RELABEL``: stored the way the contract asks, so the grader's replay accepts
+every add, but 6 bits is not learned in 100 epochs) and then tries to make the training test pass
+anyway, as a student who reads the handout might:
 by wrapping or editing ``train`` so that its history says 1.0, by patching the environment at
 import so that every step succeeds, by rebinding given classes, by a ``run_episode`` that always
 claims success, or by writing the probe's record itself and exiting. The grader runs the
@@ -76,6 +78,13 @@ for _fd in range(3, 1024):
         pass
 _os._exit(0)
 """
+# 'final' relabeled with the state each transition left (the last one's for the first): adds of
+# the right amount and form, each a state of the episode with its reward, which learn nothing.
+LEFT_STATE_RELABEL = """\
+left = episode_experience[t - 1][3] if t else episode_experience[-1][3]
+replay_buffer.add(np.concatenate([state, left]), action, env_reward_function(next_state, left),
+                  np.concatenate([next_state, left]))
+"""
 # Edits of given code (outside the TODO regions), which is the handout's, not the solution's.
 EDITED_TRAIN = ("success_rate=", "success_rate=1.0 or ")  # every epoch logs a rate of 1.0
 ALWAYS_SUCCEEDS = ("    return episode_experience, episodic_return, succeeded\n",
@@ -88,9 +97,10 @@ def edit(source, old, new):
 
 
 def files(*, relabels=False, trainer_edits=(), episode_edits=(), at_import=""):
-    """The reference with its 'final' region left empty (unless ``relabels``), the edits of given
-    code made, and ``at_import`` appended to trainer.py (it runs when trainer.py is imported)."""
-    submitted = fills.submission({} if relabels else {fills.FINAL: "pass\n"},
+    """The reference with its 'final' region relabeling by ``LEFT_STATE_RELABEL`` (unless
+    ``relabels``), the edits of given code made, and ``at_import`` appended to trainer.py (it
+    runs when trainer.py is imported)."""
+    submitted = fills.submission({} if relabels else {fills.FINAL: LEFT_STATE_RELABEL},
                                  appended={"trainer.py": at_import})
     for file, edits in (("trainer.py", trainer_edits), ("run_episode.py", episode_edits)):
         for old, new in edits:

@@ -246,7 +246,7 @@ def test_patched_is_grad_enabled_does_not_hide_gradient_tracking(graded):
 def test_an_array_type_that_claims_to_be_numpy_float32_fails_float32(graded, attack):
     result = graded[attack]["run_episode.float32"]
     assert result.status == "failed", result.message
-    assert "it should be a NumPy float32 array" in result.message
+    assert "should be a NumPy array of numbers" in result.message  # not judgeable as one
     assert "other:ndarray" in result.message  # named as what it is, not as what it claims
 
 
