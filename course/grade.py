@@ -290,7 +290,7 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
     for probe_id in test.probes:
         run = runs[probe_id]
         record = run.record(probe_id)
-        if record is None:
+        if record is None or run.stopped:  # a child stopped at a limit earns none of its probes
             return "failed", missing_message(probe_id, run)
         if record["event"] == "skipped":
             return skipped_status(record, root)

@@ -167,26 +167,33 @@ class _DiskWatchdog(threading.Thread):
         self.done = threading.Event()
 
     def run(self) -> None:
-        limit = isolation.LIMITS.disk_mb * 1024 * 1024
         while not self.done.wait(isolation.LIMITS.disk_poll_s):
-            try:
-                used = isolation.disk_bytes(self.workspace, self.uid, self.namespace,
-                                            shared=self.shared, excluded=self.excluded)
-                why = None if used <= limit else (
-                    f"your code had more than {isolation.LIMITS.disk_mb} MB on disk (the disk "
-                    "limit, for the workspace and temporary files together); does it write "
-                    "files in a loop?")
-            except isolation.TooDeep:
-                why = (f"your code made folders nested more than "
-                       f"{isolation.LIMITS.folder_depth} deep (the folder depth limit, so that "
-                       "the disk limit can be checked)")
-            except Exception as error:  # what cannot be counted is not let through
-                why = f"the grader could not count what your code holds on disk ({error})"
-            if why:
-                self.run_.stopped = why
-                _kill_group(self.process)
-                isolation.sweep(self.uid, self.namespace)
+            if self.over_limit():
                 return
+        # Once more after the child ended: what it made between the last count and its exit
+        # counts too, so the verdict does not depend on when the count ran.
+        self.over_limit()
+
+    def over_limit(self) -> bool:
+        """Count what the child holds; past a limit, stop it, say why and return True."""
+        try:
+            used = isolation.disk_bytes(self.workspace, self.uid, self.namespace,
+                                        shared=self.shared, excluded=self.excluded)
+            why = None if used <= isolation.LIMITS.disk_mb * 1024 * 1024 else (
+                f"your code had more than {isolation.LIMITS.disk_mb} MB on disk (the disk "
+                "limit, for the workspace and temporary files together); does it write "
+                "files in a loop?")
+        except isolation.TooDeep:
+            why = (f"your code made folders nested more than "
+                   f"{isolation.LIMITS.folder_depth} deep (the folder depth limit, so that "
+                   "the disk limit can be checked)")
+        except Exception as error:  # what cannot be counted is not let through
+            why = f"the grader could not count what your code holds on disk ({error})"
+        if why:
+            self.run_.stopped = why
+            _kill_group(self.process)
+            isolation.sweep(self.uid, self.namespace)
+        return why is not None
 
 
 class SandboxFailed(Exception):
