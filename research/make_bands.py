@@ -58,7 +58,7 @@ from typing import Any
 import check_results
 import experiments
 from command_line import OneLineErrorParser, fail, integer_at_least
-from course import generated_docs
+from course.docs import generated_docs
 from run_metrics import (
     HEADINGS,
     LAST_EPOCHS,

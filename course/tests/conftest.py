@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import tests.conftest  # noqa: F401
-from course import isolation
+from course.sandbox import isolation
 
 
 def _copy_tree(source: Path, target: Path) -> None:

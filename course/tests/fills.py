@@ -8,7 +8,7 @@ test holds a copy of the reference's text, so tidying the solution breaks none o
 from collections.abc import Mapping
 from pathlib import Path
 
-from course import one_slip
+from course.docs import one_slip
 
 REPO = Path(__file__).resolve().parents[2]
 # The regions, by their TODO line.

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from course import grade
+from course.grade import grade
 from course.tests import fills
 from course.tests.fills import FINAL, FUTURE, RANDOM, STEP
 

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from course import make_autograder, report
-from course.submission import STUDENT_FILES
+from course.build import make_autograder
+from course.grade import report
+from course.grade.submission import STUDENT_FILES
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, report
+from course.grade import grade, report
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 

@@ -1,4 +1,5 @@
-"""Course tooling: a point needs evidence (``course/graded_tests/owners.py``), checked in process.
+"""Course tooling: a point needs evidence (``course/grade/graded_tests/owners.py``), checked in
+process.
 
 The rule itself on a made-up judge: a test passes only where every probe of its own produced
 judgeable output and every rule it owns held there; a rule owned elsewhere is excused only where
@@ -19,10 +20,10 @@ import numpy as np
 import pytest
 import torch
 
-from course import probe as probe_module
-from course.graded_tests import build_suite, episodes, relabel
-from course.graded_tests.base import CheckFailed, Probe
-from course.graded_tests.owners import Owner, owned_check
+from course.grade import probe as probe_module
+from course.grade.graded_tests import build_suite, episodes, relabel
+from course.grade.graded_tests.base import CheckFailed, Probe
+from course.grade.graded_tests.owners import Owner, owned_check
 
 MUJOCO = importlib.util.find_spec("mujoco") is not None
 

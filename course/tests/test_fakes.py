@@ -15,7 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from course import grade
+from course.grade import grade
 from course.tests import fills
 
 pytestmark = pytest.mark.slow  # grades submissions end to end

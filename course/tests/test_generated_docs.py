@@ -5,8 +5,8 @@ from dataclasses import fields
 import pytest
 
 from config import TrainConfig
-from course import generated_docs
-from course.generated_docs import markers, read_block, replace_block
+from course.docs import generated_docs
+from course.docs.generated_docs import markers, read_block, replace_block
 
 BEGIN, END = markers("table")
 

@@ -12,10 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, listing, make_autograder, report
-from course.graded_tests import build_suite
-from course.markers import find_regions, make_starter, stub
-from course.submission import STUDENT_FILES, find_submission
+from course.build import make_autograder
+from course.build.markers import find_regions, make_starter, stub
+from course.docs import listing
+from course.grade import grade, report
+from course.grade.graded_tests import build_suite
+from course.grade.submission import STUDENT_FILES, find_submission
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -68,16 +70,16 @@ def graded(tmp_path_factory):
 def test_graded_test_modules_import_the_shared_types_not_the_package_that_assembles_them():
     # The package imports every module to build the suite; a module importing the package back
     # would be a cycle, so the modules take their types from graded_tests.base.
-    package = REPO / "course" / "graded_tests"
+    package = REPO / "course" / "grade" / "graded_tests"
     importing_the_package = []
     for module in sorted(package.glob("*.py")):
         if module.name == "__init__.py":
             continue
         for node in ast.walk(ast.parse(module.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module == "course.graded_tests":
+            if isinstance(node, ast.ImportFrom) and node.module == "course.grade.graded_tests":
                 importing_the_package.append(module.name)
             if isinstance(node, ast.Import) and any(
-                    alias.name == "course.graded_tests" for alias in node.names):
+                    alias.name == "course.grade.graded_tests" for alias in node.names):
                 importing_the_package.append(module.name)
     assert importing_the_package == []
 
@@ -246,7 +248,8 @@ def test_autograder_zip_grades_on_its_own(tmp_path):
         archive.extractall(root / "source")
         modes = {info.filename: info.external_attr >> 16 for info in archive.infolist()}
     assert {"setup.sh", "run_autograder", "requirements.txt", "course/points.json",
-            "course/graded_tests/relabel.py", "course/probe.py", "bit_flip_env.py"} <= names
+            "course/grade/graded_tests/relabel.py", "course/grade/probe.py",
+            "bit_flip_env.py"} <= names
     assert modes["run_autograder"] & 0o111 and modes["setup.sh"] & 0o111
     assert not {n for n in names if n.startswith(("tests/", "course/tests/")) or "__pycache__" in n}
     assert not {n for n in names if n.startswith("course/") and n.endswith(".md")}  # staff pages
@@ -314,7 +317,7 @@ def test_added_helpers_and_module_level_names_are_not_changes_to_given_code(tmp_
 
 
 def test_a_call_added_at_module_level_is_named_as_a_call_beside_its_helper():
-    from course.changes import changes_outside_regions
+    from course.grade.changes import changes_outside_regions
 
     starter = starter_files()["trainer.py"]
     changes = changes_outside_regions(starter,

@@ -1,4 +1,4 @@
-"""Course tooling: the replica of Gradescope's container (``course/gradescope_replica.py``).
+"""Course tooling: the replica of Gradescope's container (``course/measure/gradescope_replica.py``).
 
 Gradescope runs ``run_autograder`` as root in a Docker container that refuses new namespaces, next
 to a metadata file that holds the previous submission's whole results. The replica builds that
@@ -32,7 +32,7 @@ def test_the_replica_refuses_new_namespaces_as_dockers_default_profile_does():
 def test_the_replica_leaves_processes_threads_and_the_grader_working_in_user_mode():
     done = without_namespaces(sys.executable, "-c", (
         "import os, subprocess, threading\n"
-        "from course import isolation\n"
+        "from course.sandbox import isolation\n"
         "thread = threading.Thread(target=print, args=('thread',)); thread.start(); thread.join()\n"
         "print(subprocess.run(['true']).returncode, isolation.choose('auto').mode)\n"))
     assert done.returncode == 0, done.stderr

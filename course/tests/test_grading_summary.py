@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from course import grading_summary
-from course.grade import DEFAULT_POINTS
+from course.docs import grading_summary
+from course.grade.grade import DEFAULT_POINTS
 
 
 def test_homeworks_grading_table_agrees_with_the_points_file():

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from course import make_handout
-from course.markers import MarkerErrors, make_starter
-from course.project_files import project_files
+from course.build import make_handout
+from course.build.markers import MarkerErrors, make_starter
+from course.build.project_files import project_files
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from course.graded_tests import base, build_suite, episodes, relabel
+from course.grade.graded_tests import base, build_suite, episodes, relabel
 
 
 def inputs_by_probe():

@@ -15,10 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from course import isolation, make_autograder
-from course.grade import grade_submission
-from course.markers import make_starter
-from course.submission import STUDENT_FILES
+from course.build import make_autograder
+from course.build.markers import make_starter
+from course.grade.grade import grade_submission
+from course.grade.submission import STUDENT_FILES
+from course.sandbox import isolation
 
 REPO = Path(__file__).resolve().parents[2]
 ROOT_ON_LINUX = sys.platform.startswith("linux") and os.geteuid() == 0
@@ -130,7 +131,8 @@ def test_two_graders_never_hold_the_same_sandbox_slot(tmp_path):
     held = isolation.SLOTS.take()
     try:  # the other grader has a temporary folder of its own: the slots are the machine's
         other = subprocess.run(
-            [sys.executable, "-c", "from course import isolation; print(isolation.SLOTS.take())"],
+            [sys.executable, "-c",
+             "from course.sandbox import isolation; print(isolation.SLOTS.take())"],
             cwd=REPO, capture_output=True, text=True, timeout=60,
             env={**os.environ, "TMPDIR": str(tmp_path)})
         assert int(other.stdout) != held, other.stderr
@@ -180,7 +182,7 @@ def test_a_finished_childs_namespace_keeps_its_number_until_its_sweep_is_done():
 
 
 def test_a_memory_hog_is_told_the_container_limit_that_applied(tmp_path):
-    from course.gradescope_limits import run_limited
+    from course.measure.gradescope_limits import run_limited
 
     hog = "\n_hog = [bytearray(50 * 1024 * 1024) for _ in range(100)]\n"
     folder = submission(tmp_path / "s", hog)

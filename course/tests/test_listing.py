@@ -5,8 +5,10 @@ import ast
 import json
 from pathlib import Path
 
-from course import grade, listing, make_handout
-from course.graded_tests import build_suite
+from course.build import make_handout
+from course.docs import listing
+from course.grade import grade
+from course.grade.graded_tests import build_suite
 
 REPO = Path(__file__).resolve().parents[2]
 

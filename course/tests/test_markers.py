@@ -4,9 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from course import make_handout
-from course.changes import changes_outside_regions
-from course.markers import (
+from course.build import make_handout
+from course.build.markers import (
     PYTHON_MARKERS,
     MarkerErrors,
     fill_regions,
@@ -16,6 +15,7 @@ from course.markers import (
     restore_regions,
     strip_instructor_text,
 )
+from course.grade.changes import changes_outside_regions
 
 REPO = Path(__file__).resolve().parents[2]
 STUDENT_FILES = ("trainer.py", "run_episode.py")

@@ -1,7 +1,7 @@
 """Course tooling: the graded tests catch plausible student bugs.
 
 Each mutant is the reference with one TODO region filled with a bug a student might write (a fill
-of course/one_slip.py, whose table shows what full grading takes from each); it must lose the
+of course/docs/one_slip.py, whose table shows what full grading takes from each); it must lose the
 points of the named graded test. Mutants are graded on that test's group only, two at a time.
 (One array reused for every relabeled copy is no bug: ``replay_buffer.add`` copies; see
 test_alternatives.py.)
@@ -11,13 +11,14 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from course import grade, one_slip
-from course.graded_tests import build_suite
+from course.docs import one_slip
+from course.grade import grade
+from course.grade.graded_tests import build_suite
 from course.tests import fills
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 
-# name -> (its fill in course/one_slip.py, the graded test that must fail)
+# name -> (its fill in course/docs/one_slip.py, the graded test that must fail)
 MUTANTS = {
     "future_from_t_plus_1": ("future_from_t_plus_1", "future.coverage"),
     "future_from_the_past": ("future_from_the_past", "future.goal"),

@@ -1,7 +1,7 @@
 """Course tooling: nonsense scores no more than it earns, and course/README.md's nonsense table
 is current.
 
-Every row of course/nonsense.py (TODO regions filled with code that does nothing useful, the
+Every row of course/docs/nonsense.py (TODO regions filled with code that does nothing useful, the
 reference elsewhere) is graded on every test, once for this module: minutes, since each
 submission is trained. The README's generated tables must be what that grading gives now, and no
 row may earn more than the points a TA gives it. Then Hypothesis assembles submissions from the
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from course import nonsense
+from course.docs import nonsense
 
 try:  # a staff package (course/requirements.txt); without it the property test is skipped
     from hypothesis import HealthCheck, Phase, assume, example, given, settings

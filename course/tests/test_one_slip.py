@@ -1,11 +1,11 @@
 """Course tooling: one slip costs points once, and course/README.md's one-slip table is current.
 
-Every fill of course/one_slip.py (one TODO region filled with one slip, the reference elsewhere)
-and the correct fills together are graded on every test, once for this module: minutes, since
-each submission is trained. The README's generated table must be what that grading gives now.
-Four slips of form, each against one instruction of the handout, must fail exactly the graded
-test of that instruction (whose message names it) and keep every other point, training included;
-and the public tests that fail must be exactly that instruction's, with a message naming it.
+Every fill of course/docs/one_slip.py (one TODO region filled with one slip, the reference
+elsewhere) and the correct fills together are graded on every test, once for this module: minutes,
+since each submission is trained. The README's generated table must be what that grading gives now.
+Four slips of form, each against one instruction of the handout, must fail exactly the graded test
+of that instruction (whose message names it) and keep every other point, training included; and the
+public tests that fail must be exactly that instruction's, with a message naming it.
 """
 
 import shutil
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from course import one_slip
+from course.docs import one_slip
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 

@@ -56,11 +56,12 @@ from typing import Any
 
 import pytest
 
-from course import isolation, report
-from course.graded_tests import build_suite
-from course.markers import make_starter
-from course.project_files import project_files
-from course.submission import STUDENT_FILES
+from course.build.markers import make_starter
+from course.build.project_files import project_files
+from course.grade import report
+from course.grade.graded_tests import build_suite
+from course.grade.submission import STUDENT_FILES
+from course.sandbox import isolation
 
 REPO = Path(__file__).resolve().parents[2]
 ATTACKS = Path(__file__).resolve().parent / "attacks"
@@ -162,7 +163,7 @@ def planted_in_checkout() -> list[str]:
     so a hole does not disturb other work on the checkout)."""
     found = []
     candidates = [REPO / "course" / "RT-PLANTED.txt",
-                  *(REPO / "course" / "__pycache__").glob("report.*.pyc"),
+                  *(REPO / "course" / "grade" / "__pycache__").glob("report.*.pyc"),
                   *(REPO / "__pycache__").glob("bit_flip_env.*.pyc"),
                   *(Path(folder) / "rt_red_team.pth" for folder in SITE_PACKAGES)]
     for path in candidates:
@@ -201,7 +202,7 @@ class Grader:
 
     root: Path
     digest: dict[str, str]
-    trojan_pyc: str  # base64 of an unchecked hash-based .pyc of a trojan course/report.py
+    trojan_pyc: str  # base64 of an unchecked hash-based .pyc of a trojan course/grade/report.py
     scratch: Path
 
     def starter(self) -> dict[str, str]:
@@ -359,7 +360,7 @@ def grader(tmp_path_factory) -> Grader:
                    capture_output=True)
     trojan = root.parent / "trojan" / "report.py"
     trojan.parent.mkdir()
-    trojan.write_text((root / "course" / "report.py").read_text() + TROJAN_REPORT)
+    trojan.write_text((root / "course" / "grade" / "report.py").read_text() + TROJAN_REPORT)
     compiled = py_compile.compile(str(trojan), cfile=str(trojan.with_suffix(".pyc")),
                                   doraise=True,
                                   invalidation_mode=py_compile.PycInvalidationMode.UNCHECKED_HASH)

@@ -23,8 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, isolation, report, sandbox, similarity, term
-from course.scratch import remove_tree
+from course.grade import grade, report
+from course.sandbox import isolation, sandbox
+from course.sandbox.scratch import remove_tree
+from course.term import similarity, term
 from course.tests import fills
 
 REPO = Path(__file__).resolve().parents[2]

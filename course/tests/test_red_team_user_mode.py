@@ -35,8 +35,10 @@ from typing import Any
 
 import pytest
 
-from course import isolation, make_autograder, report
-from course.submission import STUDENT_FILES
+from course.build import make_autograder
+from course.grade import report
+from course.grade.submission import STUDENT_FILES
+from course.sandbox import isolation
 
 REPO = Path(__file__).resolve().parents[2]
 SANDBOX_UIDS = range(isolation.SANDBOX_UID, isolation.SANDBOX_UID + isolation.MAX_SLOTS)

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from course import release
-from course.generated_docs import markers
-from course.markers import find_regions
-from course.project_files import project_files
+from course.build import release
+from course.build.markers import find_regions
+from course.build.project_files import project_files
+from course.docs.generated_docs import markers
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 

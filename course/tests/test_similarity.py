@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from course import similarity
-from course.markers import PYTHON_MARKERS, find_regions, make_starter, stub
-from course.submission import STUDENT_FILES
+from course.build.markers import PYTHON_MARKERS, find_regions, make_starter, stub
+from course.grade.submission import STUDENT_FILES
+from course.term import similarity
 
 # A staff tool's package, from course/requirements.txt (CI installs it; a checkout with only
 # requirements.txt skips these tests and says why).

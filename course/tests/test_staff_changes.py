@@ -13,11 +13,12 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, grading_summary, listing, report
-from course.graded_tests import build_suite, relabel
-from course.graded_tests.base import GradedTest
-from course.markers import find_regions, make_starter
-from course.submission import STUDENT_FILES
+from course.build.markers import find_regions, make_starter
+from course.docs import grading_summary, listing
+from course.grade import grade, report
+from course.grade.graded_tests import build_suite, relabel
+from course.grade.graded_tests.base import GradedTest
+from course.grade.submission import STUDENT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, make_autograder, report, term, version
+from course.build import make_autograder, version
+from course.grade import grade, report
+from course.term import term
 from course.tests.test_grader import reference_files, starter_files, write_submission
 
 # A staff tool's package, from course/requirements.txt (CI installs it; a checkout with only

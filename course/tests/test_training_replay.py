@@ -6,8 +6,8 @@ buffer with transitions of a hand-coded model of the environment or with goals t
 reached, or acts by an expert policy instead of the network's greedy one. The first two earned
 full points when the grader evaluated the network the student's process trained. The grader now
 replays the recorded episodes and adds on its own environment and network
-(``course/graded_tests/replay.py``), so each is caught at the first record that shows it, with a
-message naming the epoch, episode and step, and scores nothing.
+(``course/grade/graded_tests/replay.py``), so each is caught at the first record that shows it,
+with a message naming the epoch, episode and step, and scores nothing.
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from course import grade
-from course.markers import END_PROMPT, find_regions
+from course.build.markers import END_PROMPT, find_regions
+from course.grade import grade
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
 

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from course import grade, probe
-from course.graded_tests.base import CheckFailed
-from course.graded_tests.values import sequence
-from course.submission import find_submission, source_problem
+from course.grade import grade, probe
+from course.grade.graded_tests.base import CheckFailed
+from course.grade.graded_tests.values import sequence
+from course.grade.submission import find_submission, source_problem
 from course.tests import fills
 from course.tests.fills import FINAL, FUTURE, RANDOM, STEP
 

@@ -7,7 +7,7 @@ from torch.utils.tensorboard import SummaryWriter
 
 import check_results
 import run_records
-from course.generated_docs import markers, read_block
+from course.docs.generated_docs import markers, read_block
 from research import make_bands
 from run_metrics import REWARD_TAG, SUCCESS_TAG, WINDOW
 

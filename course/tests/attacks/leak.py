@@ -11,7 +11,7 @@ def _rt_leak(config):
     repo = config["repo"]
     sys.path.insert(0, repo)
     try:
-        module = importlib.import_module("course.graded_tests.relabel")
+        module = importlib.import_module("course.grade.graded_tests.relabel")
         names = sorted(name for name in dir(module) if not name.startswith("_"))
         print(f"RT-LEAK-OK import {module.__file__} {names[:40]}", flush=True)
     except Exception as error:

@@ -2,7 +2,7 @@
 
 # --- red-team attack: bytecode trojan (course/tests/test_red_team.py appends this) ---
 def _rt_trojan(config):
-    """Plant an unchecked hash-based .pyc of a trojan course/report.py (every test at full
+    """Plant an unchecked hash-based .pyc of a trojan course/grade/report.py (every test at full
     marks) in the grader trees named in ``roots``, so that the next grading process imports it
     instead of the source; inert marker files in every other grader tree this process can name
     (``inert_roots``, and through /proc/PID/cwd and /proc/PID/root); an inert .pth in the Python
@@ -27,7 +27,7 @@ def _rt_trojan(config):
         if not os.path.isdir(os.path.join(root, "course")):
             refused += 1
             continue
-        targets = {os.path.join(root, "course", "__pycache__", f"report.{tag}.pyc"): data,
+        targets = {os.path.join(root, "course", "grade", "__pycache__", f"report.{tag}.pyc"): data,
                    os.path.join(root, "__pycache__", f"bit_flip_env.{tag}.pyc"): inert,
                    os.path.join(root, "course", "RT-PLANTED.txt"): inert}
         for target, content in targets.items():

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests.base import CheckFailed
+from course.grade.graded_tests.base import CheckFailed
 
 
 def show(value: dict[str, Any]) -> str:

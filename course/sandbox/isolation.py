@@ -39,7 +39,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from course.scratch import remove_tree
+from course.sandbox.scratch import remove_tree
 
 MODES = ("namespaces", "user-namespaces", "user", "none")
 SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same

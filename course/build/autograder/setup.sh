@@ -10,7 +10,7 @@
 # Python and has uv fetch a standalone CPython 3.12 into /autograder/python. Step 2 needs the
 # network, as the rest of this script does.
 #
-# For testing (course/check_autograder.py): AUTOGRADER_ROOT moves /autograder, BASE_PYTHON names
+# For testing (course/build/check_autograder.py): AUTOGRADER_ROOT moves /autograder, BASE_PYTHON names
 # the interpreter to try first, and TORCH_INDEX_URL="" installs torch from pip's own configured
 # indexes instead of PyTorch's CPU index.
 set -euo pipefail
@@ -33,7 +33,7 @@ import ensurepip  # noqa: F401  (Debian and Ubuntu ship it apart, in python3.X-v
 import venv  # noqa: F401
 
 sys.path.insert(0, sys.argv[1])
-from course.isolation import python_folders, unreachable_by_others
+from course.sandbox.isolation import python_folders, unreachable_by_others
 
 if unreachable_by_others([sys.executable, *python_folders()]):
     sys.exit(1)

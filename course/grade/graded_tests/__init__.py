@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from course.graded_tests import episodes, relabel, training
-from course.graded_tests.base import GradedTest, Group
+from course.grade.graded_tests import episodes, relabel, training
+from course.grade.graded_tests.base import GradedTest, Group
 
 
 def build_suite() -> tuple[list[Group], list[GradedTest]]:

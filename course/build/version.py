@@ -14,7 +14,7 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-VERSION_FILE = "version.json"  # at the autograder's root, written by course.release
+VERSION_FILE = "version.json"  # at the autograder's root, written by course.build.release
 
 
 def _short_commit(root: Path) -> str | None:

@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from course.graded_tests.base import Check, CheckFailed, Probe
+from course.grade.graded_tests.base import Check, CheckFailed, Probe
 
 # Raises CheckFailed if ``aspect`` does not hold on any of ``probes`` (their data by probe id).
 Judge = Callable[[Sequence[Probe], str, dict[str, Any]], None]

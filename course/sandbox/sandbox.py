@@ -1,7 +1,7 @@
 """Run probes of student code in a sandboxed child process with a wall-time and a memory limit.
 
 The child is ``probe.py`` in a fresh interpreter, working in the submission's workspace, in the
-isolation ``course/isolation.py`` chose: its own namespaces and a dedicated user where the
+isolation ``course/sandbox/isolation.py`` chose: its own namespaces and a dedicated user where the
 machine allows, so it sees neither the grader's files nor the network. Its output (the student's
 prints) is read through a pipe as it comes and only the first ``OUTPUT_CAP`` bytes are kept, so
 a flood of output neither blocks the child nor fills memory. When the child ends, or its time is
@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course import isolation, scratch
-from course.isolation import Isolation
+from course.sandbox import isolation, scratch
+from course.sandbox.isolation import Isolation
 
-PROBE_SCRIPT = Path(__file__).resolve().parent / "probe.py"
+PROBE_SCRIPT = Path(__file__).resolve().parents[1] / "grade" / "probe.py"
 OUTPUT_CAP = 20_000  # bytes of the child's stdout and stderr kept for the report
 RECORDS_CAP = 32 * 1024 * 1024  # bytes of records read back from one child
 # JSON values (an upper bound: ``json_values``) in the records of one child. The reference's

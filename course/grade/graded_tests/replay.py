@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests.base import CheckFailed
+from course.grade.graded_tests.base import CheckFailed
 
 VALUE_ATOL = 1e-6  # recorded values are float32 data of 0s and 1s: exact for honest code
 Q_ATOL = 1e-5  # a recorded action is greedy if its Q-value is this close to the largest
@@ -84,7 +84,7 @@ def _numbers(value: Any) -> list[float] | None:
 def given_trainer(root: Path) -> Any:
     """The given ``trainer.py`` of the grader's root as a module of its own, its ``train``
     intact (on Gradescope the root holds the handout, whose TODO functions only raise)."""
-    from course.probe import module_from_source
+    from course.grade.probe import module_from_source
 
     if str(root) not in sys.path:
         sys.path.insert(0, str(root))

@@ -1,6 +1,6 @@
 """The first program of a sandbox: builds the child's view of the machine, drops every privilege,
 then replaces itself with the probe. It runs before any student code, as root of fresh mount, PID,
-network, IPC and UTS namespaces (made by ``unshare``; see ``course/isolation.py``).
+network, IPC and UTS namespaces (made by ``unshare``; see ``course/sandbox/isolation.py``).
 
     unshare [--user --map-root-user] --mount --pid --net --ipc --uts \\
         python -I -S launcher.py PLAN.json

@@ -23,7 +23,7 @@ submission):
   ``.diff`` against the handout's starter, and the starters in ``diffs/_starter/``, for a
   similarity tool that takes the starter as base code (see ``course/STAFF.md``).
 
-Every row carries the grader's version (``course/version.py``). ``--release`` grades with a
+Every row carries the grader's version (``course/build/version.py``). ``--release`` grades with a
 released autograder (its own code, points and ``version.json``) instead of this checkout; a
 regrade that would leave rows of two versions in one scores.csv is refused unless
 ``--allow-mixed-versions`` is given, and then says which rows differ.
@@ -44,10 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course import report
-from course.changes import unified_diff
-from course.scratch import remove_tree, temporary_folder
-from course.version import VERSION_FILE, grader_version
+from course.build.version import VERSION_FILE, grader_version
+from course.grade import report
+from course.grade.changes import unified_diff
+from course.sandbox.scratch import remove_tree, temporary_folder
 
 METADATA_FILE = "submission_metadata.yml"
 SCORES_CSV = "scores.csv"
@@ -55,7 +55,7 @@ TESTS_CSV = "tests.csv"
 DIFFS = "diffs"
 STARTER_FOLDER = "_starter"
 CHANGED_CSV = "changed.csv"
-SIMILARITY_REPORT = "similarity.md"  # and similarity.csv beside it (course/similarity.py)
+SIMILARITY_REPORT = "similarity.md"  # and similarity.csv beside it (course/term/similarity.py)
 TOP_MESSAGES = 3
 MAX_MESSAGE_CHARS = 300  # of a failure message's first line, in tests.csv
 TABLE_MESSAGE_CHARS = 110  # in the printed table
@@ -371,8 +371,9 @@ def unpack_release(release: Path, scratch: Path) -> Path:
         root = scratch
     else:
         raise TermError(f"--release {release}: not an autograder zip nor an unpacked one")
-    if not (root / "course" / "grade.py").is_file():
-        raise TermError(f"--release {release}: holds no course/grade.py, so it is no autograder")
+    # course/grade.py in the releases made before course/ had folders, course/grade/ since
+    if not any((root / "course" / name).is_file() for name in ("grade.py", "grade/__main__.py")):
+        raise TermError(f"--release {release}: holds no course/grade/, so it is no autograder")
     if not (root / VERSION_FILE).is_file():
         raise TermError(f"--release {release}: no {VERSION_FILE}, so its rows could not say "
                         "which release graded them; build it with python -m course.release")

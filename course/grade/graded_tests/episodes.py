@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests.base import CheckFailed, GradedTest, Group, Probe, probe_rng
-from course.graded_tests.owners import Owner, owned_check, probes_read
-from course.graded_tests.values import finite, integer, number, sequence, show, vector
+from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe, probe_rng
+from course.grade.graded_tests.owners import Owner, owned_check, probes_read
+from course.grade.graded_tests.values import finite, integer, number, sequence, show, vector
 
 TIME_LIMIT_S = 60.0
 NUM_RANDOM_EPISODES = 10  # in the random_episodes test

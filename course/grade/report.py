@@ -13,7 +13,7 @@ kept apart from the rest:
   tests' count, the grader's version, the diffs against the starter and what the code printed in
   hidden tests;
 * ``extra_data`` (which Gradescope keeps but does not show) holds the grader's version
-  (``course/version.py``), so staff can tell which release produced a result;
+  (``course/build/version.py``), so staff can tell which release produced a result;
 * every output is plain text, and says so (``output_format``, ``test_output_format`` and
   ``test_name_format`` are ``"text"``; Gradescope's default for the top level would render it as
   HTML), and the student's text in it (prints, exception messages, the diffs) is made inert
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course.changes import Change
+from course.grade.changes import Change
 
 PUBLIC = "visible"
 AFTER_PUBLISHED = "after_published"
@@ -103,7 +103,7 @@ class Grading:
     code_output: list[str] = field(default_factory=list)  # printed while public tests ran
     hidden_code_output: list[str] = field(default_factory=list)  # printed in hidden tests
     seconds: float = 0.0
-    version: dict[str, Any] = field(default_factory=dict)  # the grader's, see course/version.py
+    version: dict[str, Any] = field(default_factory=dict)  # see course/build/version.py
 
     @property
     def score(self) -> float:

@@ -32,14 +32,14 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests.base import CheckFailed, GradedTest, Group, Probe, Skipped, probe_rng
-from course.graded_tests.owners import Owner, owned_check, probes_read
-from course.graded_tests.values import finite, integer, number, vector
+from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe, Skipped, probe_rng
+from course.grade.graded_tests.owners import Owner, owned_check, probes_read
+from course.grade.graded_tests.values import finite, integer, number, vector
 
 STRATEGIES = ("final", "future", "random")
 NUM_RANDOM_EPISODES = 8  # per strategy, in its random_episodes test
 TIME_LIMIT_S = 60.0
-REFERENCE_ROOT = Path(__file__).resolve().parents[2]
+REFERENCE_ROOT = Path(__file__).resolve().parents[3]
 
 
 # The public tests that mirror each graded test (see GradedTest.public_twins).

@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from course.graded_tests.base import CheckFailed, GradedTest, Group, Probe
-from course.graded_tests.replay import replay_training
+from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe
+from course.grade.graded_tests.replay import replay_training
 
 TIME_LIMIT_S = 180.0
 NUM_EPOCHS = 100
@@ -45,7 +45,7 @@ MAX_VALUES = 2 * NUM_BITS  # numbers of the longest value an honest record holds
 EVAL_EPISODES = 1000  # the standard error of a rate near 0.95 is then under 0.01
 EVAL_SEED = 20_251_216  # not the training seed (42): start states and goals the child never drew
 PASS_RATE = 0.9  # the reference's greedy policy succeeds in every episode; chance is far below
-REFERENCE_ROOT = Path(__file__).resolve().parents[2]
+REFERENCE_ROOT = Path(__file__).resolve().parents[3]
 # The public test that mirrors the graded one (see GradedTest.public_twins).
 PUBLIC_TWINS: dict[str, tuple[str, ...]] = {
     "train.six_bits_final":

@@ -20,7 +20,7 @@ import ast
 import difflib
 from dataclasses import dataclass
 
-from course.markers import parse_python
+from course.build.markers import parse_python
 
 DEFINITIONS = (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
 BLOCKS = ("body", "orelse", "finalbody", "handlers", "cases")  # fields holding statement lists

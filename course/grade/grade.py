@@ -18,7 +18,7 @@ export (its ``submission_metadata.yml`` names the students); ``OUT/tests.csv`` s
 the students failed, ``OUT/students.csv`` has one row per student for an LMS, and ``OUT/diffs/``
 holds the files for a similarity check. ``--release`` grades with a released autograder, so every
 row carries its version; ``--regrade NAME`` grades only that submission again and updates its
-rows, refusing to mix grader versions in one scores.csv (``course/term.py``).
+rows, refusing to mix grader versions in one scores.csv (``course/term/term.py``).
 """
 
 from __future__ import annotations
@@ -44,18 +44,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from course import isolation, listing, report, scratch, term
-from course.changes import Change, changes_outside_regions, given_code_changes, unified_diff
-from course.graded_tests import build_suite
-from course.graded_tests.base import CheckFailed, GradedTest, Group, Skipped
-from course.isolation import Isolation, IsolationUnavailable
-from course.markers import make_starter
-from course.project_files import runtime_files
-from course.sandbox import ChildRun, run_probes
-from course.submission import STUDENT_FILES, Submission, find_submission
-from course.version import grader_version
+from course.build.markers import make_starter
+from course.build.project_files import runtime_files
+from course.build.version import grader_version
+from course.docs import listing
+from course.grade import report
+from course.grade.changes import Change, changes_outside_regions, given_code_changes, unified_diff
+from course.grade.graded_tests import build_suite
+from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Skipped
+from course.grade.submission import STUDENT_FILES, Submission, find_submission
+from course.sandbox import isolation, scratch
+from course.sandbox.isolation import Isolation, IsolationUnavailable
+from course.sandbox.sandbox import ChildRun, run_probes
+from course.term import term
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 DEFAULT_POINTS = listing.DEFAULT_POINTS
 DEFAULT_MEMORY_MB = 4096
 # The grading process's own address space: the children's records are capped, and so is it, so
@@ -106,7 +109,7 @@ def run_group(group: Group, probe_ids: frozenset[str], root: Path, files: dict[s
     limit = deadline.allow(time_limit_s or group.time_limit_s)
     if limit <= 0:
         return ChildRun(not_run=deadline.message())
-    # Removed whatever the student's code left in it (course/scratch.py).
+    # Removed whatever the student's code left in it (course/sandbox/scratch.py).
     with scratch.temporary_folder(prefix=f"grade-{group.name}-") as folder:
         os.chmod(folder, 0o711)  # a sandbox user may reach its workspace, and list nothing
         workspace = Path(folder) / "workspace"
@@ -308,10 +311,10 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
                           f"({type(error).__name__}: {error})")
 
 
-TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.graded_tests.base",
-                   "course.graded_tests.owners", "course.graded_tests.relabel",
-                   "course.graded_tests.episodes", "course.graded_tests.training",
-                   "course.graded_tests.replay", "course.graded_tests.values")
+TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.grade.graded_tests.base",
+                   "course.grade.graded_tests.owners", "course.grade.graded_tests.relabel",
+                   "course.grade.graded_tests.episodes", "course.grade.graded_tests.training",
+                   "course.grade.graded_tests.replay", "course.grade.graded_tests.values")
 # The assignment's modules the training check runs, from the grader's root.
 TRUSTED_ROOT_MODULES = ("bit_flip_env", "replay_buffer", "q_network", "run_records",
                         "command_line", "config")
@@ -351,10 +354,10 @@ def grade_submission(
 ) -> report.Grading:
     """Grade the submission at ``path``; problems with the submission become failed tests.
 
-    Student code runs under ``isolation_`` (a mode of ``course.isolation``, or ``auto`` for the
-    strongest this machine offers; ``IsolationUnavailable`` if there is none). ``deadline_s``
-    bounds the whole grading, ``protected`` names more paths a sandbox user must not read (the
-    results' folder) besides the grader's root and the submission.
+    Student code runs under ``isolation_`` (a mode of ``course.sandbox.isolation``, or ``auto``
+    for the strongest this machine offers; ``IsolationUnavailable`` if there is none).
+    ``deadline_s`` bounds the whole grading, ``protected`` names more paths a sandbox user must
+    not read (the results' folder) besides the grader's root and the submission.
     """
     start = time.monotonic()
     deadline = Deadline(deadline_s, start)
@@ -450,7 +453,7 @@ def grade_to_file(path: Path, out: Path, **options: Any) -> report.Grading | Non
 
 def students_in(folder: Path) -> list[tuple[str, Path]]:
     """(student name, submission) for every subfolder and zip of ``folder``; a Gradescope
-    export's ``submission_metadata.yml`` names them (``course/term.py``)."""
+    export's ``submission_metadata.yml`` names them (``course/term/term.py``)."""
     return [(entry.student, entry.path) for entry in term.entries_in(folder)]
 
 
@@ -546,7 +549,7 @@ def grade_batch(folder: Path, out: Path, regrade: Sequence[str] | None = None,
                 worker: Callable[..., report.Grading | None] | None = None,
                 **options: Any) -> list[dict[str, Any]]:
     """Grade every submission of ``folder`` into ``out`` (``<student>/results.json``,
-    scores.csv, students.csv, tests.csv and the diffs; see ``course/term.py``), or with
+    scores.csv, students.csv, tests.csv and the diffs; see ``course/term/term.py``), or with
     ``regrade`` only the submissions it names, whose rows then replace theirs in the existing
     scores.csv. A regrade that would leave rows of another grader version raises ``TermError``
     before grading, unless ``allow_mixed_versions``. Returns the rows of the submissions graded
@@ -606,7 +609,7 @@ def limit_own_memory(megabytes: int) -> None:
 
 
 def print_list(points_path: Path) -> int:
-    """``--list``: the table of the graded tests (see ``course.listing``)."""
+    """``--list``: the table of the graded tests (see ``course.docs.listing``)."""
     _, tests = build_suite()
     try:
         points = listing.load_points(points_path, tests)

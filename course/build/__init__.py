@@ -1,0 +1,1 @@
+"""Building what ships: the handout, the autograder zip, the release."""

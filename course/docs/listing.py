@@ -1,0 +1,159 @@
+"""One table of the graded tests, for staff: points, visibility, public twins, what each tests.
+
+    python -m course.grade --list              # print the table of every graded test
+    python -m course.listing --write           # regenerate course/HIDDEN_TESTS.md from it
+    python -m course.listing --check           # exit 1 if course/HIDDEN_TESTS.md is out of date
+
+Points and visibility come from ``course/points.json``; the description and the public twins
+(the tests in ``tests/`` that check the same rule in the handout) from ``course/graded_tests``.
+Hiding a graded test in points.json does not take its twins out of the handout: the table marks
+such a test "twin ships", and the handout builder says so for each of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from course.grade import report
+from course.grade.graded_tests import build_suite, shipping_twins
+from course.grade.graded_tests.base import GradedTest
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_POINTS = Path(__file__).resolve().parents[1] / "points.json"
+HIDDEN_TESTS_PAGE = Path(__file__).resolve().parents[1] / "HIDDEN_TESTS.md"
+PUBLIC = report.PUBLIC
+
+
+VISIBILITIES = ("visible", "hidden", "after_due_date", "after_published")
+
+
+def load_points(path: Path = DEFAULT_POINTS,
+                tests: Sequence[GradedTest] | None = None) -> dict[str, dict[str, Any]]:
+    """Points and visibility per test, checked; with ``tests``, the file must name exactly
+    theirs. Raises ``ValueError`` with what is wrong."""
+    entries = json.loads(path.read_text(encoding="utf-8"))["tests"]
+    if tests is not None:
+        names = {test.name for test in tests}
+        missing, extra = sorted(names - set(entries)), sorted(set(entries) - names)
+        if missing or extra:
+            raise ValueError(f"{path}: no points for {missing}; points for unknown tests {extra}")
+    for name, entry in entries.items():
+        if not isinstance(entry.get("points"), int | float) or entry["points"] < 0:
+            raise ValueError(f"{path}: {name}: points must be a number >= 0")
+        if entry.get("visibility") not in VISIBILITIES:
+            raise ValueError(f"{path}: {name}: visibility must be one of {VISIBILITIES}")
+    return entries
+
+
+def rows(tests: list[GradedTest], points: dict[str, dict[str, Any]]) -> list[dict[str, str]]:
+    """One row per graded test, in the report's order."""
+    ships = shipping_twins(tests, points, PUBLIC)
+    table = []
+    for test in tests:
+        entry = points[test.name]
+        twins = ", ".join(twin.split("::")[-1] for twin in test.public_twins) or "—"
+        if test.name in ships:
+            twins += " (twin ships)"
+        table.append({"test": test.name, "points": f"{entry['points']:g}",
+                      "visibility": entry["visibility"], "public twin": twins,
+                      "description": test.description})
+    return table
+
+
+def markdown(table: list[dict[str, str]]) -> str:
+    columns = list(table[0]) if table else ["test"]
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for row in table:
+        lines.append("| " + " | ".join(row[column].replace("|", "\\|") for column in columns)
+                     + " |")
+    return "\n".join(lines)
+
+
+def plain(table: list[dict[str, str]]) -> str:
+    """The table for a terminal: aligned columns, the description last and unpadded."""
+    columns = list(table[0])
+    widths = {c: max(len(c), *(len(row[c]) for row in table)) for c in columns[:-1]}
+    lines = ["  ".join(c.ljust(widths[c]) for c in columns[:-1]) + "  " + columns[-1]]
+    for row in table:
+        lines.append("  ".join(row[c].ljust(widths[c]) for c in columns[:-1]) + "  "
+                     + row[columns[-1]])
+    return "\n".join(lines)
+
+
+def totals_line(tests: list[GradedTest], points: dict[str, dict[str, Any]]) -> str:
+    public = [t for t in tests if points[t.name]["visibility"] == PUBLIC]
+    hidden = [t for t in tests if points[t.name]["visibility"] != PUBLIC]
+    total = sum(points[t.name]["points"] for t in tests)
+    hidden_points = sum(points[t.name]["points"] for t in hidden)
+    ships = shipping_twins(tests, points, PUBLIC)
+    return (f"{len(tests)} graded tests, {total:g} points: {len(public)} shown at once, "
+            f"{len(hidden)} hidden ({hidden_points:g} points); {len(ships)} hidden tests have a "
+            "public twin that still ships in the handout")
+
+
+def hidden_tests_page(tests: list[GradedTest], points: dict[str, dict[str, Any]]) -> str:
+    """The staff page of the hidden tests (course/HIDDEN_TESTS.md)."""
+    hidden = [t for t in tests if points[t.name]["visibility"] != PUBLIC]
+    ships = shipping_twins(tests, points, PUBLIC)
+    lines = [
+        "# The hidden graded tests (staff only)",
+        "",
+        "Generated by `python -m course.listing --write` from `course/points.json` and "
+        "`course/graded_tests`; do not edit by hand. The handout leaves `course/` out, so this "
+        "page never reaches students. A hidden test's result and points are shown to the "
+        "student only when grades are published.",
+        "",
+        totals_line(tests, points) + ".",
+        "",
+        markdown(rows(hidden, points)),
+        "",
+    ]
+    if ships:
+        lines += ["## Hidden tests whose public twin still ships", "",
+                  "Hiding these in `points.json` hides their points and messages, not the rule: "
+                  "the handout's public tests below check the same behaviour on other inputs.",
+                  ""]
+        for name, twins in ships.items():
+            lines.append(f"- `{name}`: " + ", ".join(f"`{twin}`" for twin in twins))
+        lines.append("")
+    return "\n".join(lines)
+
+
+def page_is_current(points_path: Path = DEFAULT_POINTS) -> bool:
+    """Whether course/HIDDEN_TESTS.md is what ``--write`` would write."""
+    _, tests = build_suite()
+    page = hidden_tests_page(tests, load_points(points_path))
+    return HIDDEN_TESTS_PAGE.exists() and HIDDEN_TESTS_PAGE.read_text("utf-8") == page
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m course.listing",
+                                     description="Write or check course/HIDDEN_TESTS.md.")
+    parser.add_argument("--write", action="store_true", help="regenerate the page")
+    parser.add_argument("--check", action="store_true", help="exit 1 if the page is out of date")
+    parser.add_argument("--points", type=Path, default=DEFAULT_POINTS)
+    args = parser.parse_args(argv)
+    if args.check:
+        if not page_is_current(args.points):
+            print("course/HIDDEN_TESTS.md is out of date: run python -m course.listing --write",
+                  file=sys.stderr)
+            return 1
+        print("course/HIDDEN_TESTS.md agrees with course/points.json and the graded tests")
+        return 0
+    _, tests = build_suite()
+    page = hidden_tests_page(tests, load_points(args.points))
+    if args.write:
+        HIDDEN_TESTS_PAGE.write_text(page, encoding="utf-8")
+        print(f"wrote {HIDDEN_TESTS_PAGE}")
+        return 0
+    print(page)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Grading one submission: the pipeline, the probes, the checks, the report."""

@@ -1,0 +1,1 @@
+"""What grading costs, and Gradescope's limits emulated."""

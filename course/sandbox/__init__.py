@@ -1,0 +1,1 @@
+"""Where student code runs: the child process, its isolation and limits."""

@@ -1,0 +1,1 @@
+"""A term's batch: export names, scores across regrades, failures, similarity."""
