@@ -23,6 +23,9 @@ HER_TYPES = ("no_hindsight", "final", "random", "future")
 # flags does not import torch.
 Q_NETWORKS = ("mlp", "mlp_deep", "mlp_relative", "bitwise", "bitwise_centred",
               "bitwise_no_summary", "bitwise_pooled")
+# Steps of one sawyer_reach episode: the default max_episode_steps of SawyerReachXYEnv, which a
+# test checks. Written here too so that reading it does not import MuJoCo.
+SAWYER_EPISODE_STEPS = 50
 
 
 def setting(default: Any, help: str, *, parse: Callable[[str], Any] | None = None,
@@ -102,6 +105,16 @@ class TrainConfig:
             parts.append(self.q_network)
         parts.append(f"seed{self.random_seed}")
         return "_".join(parts)
+
+    def steps_per_episode(self) -> int:
+        """The most steps of one episode: ``num_bits`` for bit_flip, the Sawyer env's episode
+        length for sawyer_reach."""
+        return self.num_bits if self.env == "bit_flip" else SAWYER_EPISODE_STEPS
+
+    def buffer_dtype(self) -> str:
+        """The dtype the replay buffer stores observations in: bytes for bit vectors (exact,
+        and a quarter of the memory of float32), float32 for the Sawyer arm's positions."""
+        return "uint8" if self.env == "bit_flip" else "float32"
 
     def to_dict(self) -> dict[str, Any]:
         """The settings as config.json records them: flag name -> value, with None for a

@@ -84,8 +84,8 @@ class RunSpec:
 
     def estimated_cost(self) -> int:
         """Environment steps the run takes: a proxy for its run time, to start long runs first."""
-        steps_per_episode = self.num_bits if self.env == "bit_flip" else 50
-        return self.num_epochs * steps_per_episode
+        config = TrainConfig(env=self.env, num_bits=self.num_bits)
+        return self.num_epochs * config.steps_per_episode()
 
 
 def bit_flip(num_bits: int, num_epochs: int, *her_types: str) -> list[RunSpec]:

@@ -66,23 +66,18 @@ def make_run_dir(log_dir: str, run_name: str) -> Path:
     return candidate
 
 
-def make_env(config: TrainConfig) -> tuple[gym.Env, int, str]:
-    """The environment, its episode length and the replay buffer's storage dtype.
-
-    MuJoCo is imported only for sawyer_reach. Bit vectors are stored as bytes: exact, and a
-    quarter of the memory of float32.
-    """
+def make_env(config: TrainConfig) -> gym.Env:
+    """The environment of ``config.env``; MuJoCo is imported only for sawyer_reach."""
     if config.env == "bit_flip":
         from bit_flip_env import BitFlipEnv
 
-        return BitFlipEnv(num_bits=config.num_bits), config.num_bits, "uint8"
+        return BitFlipEnv(num_bits=config.num_bits)
     try:
         from sawyer_action_discretize import make_sawyer_reach_discrete
     except ImportError as error:
         fail(f"--env sawyer_reach needs MuJoCo ({error}); install it with "
              "pip install -r requirements.txt")
-    env = make_sawyer_reach_discrete()
-    return env, env.max_episode_steps, "float32"
+    return make_sawyer_reach_discrete()
 
 
 def stop_like_ctrl_c(signum: int, frame: object) -> None:
@@ -106,15 +101,14 @@ def remove_if_no_epoch(run_dir: Path) -> None:
           flush=True)
 
 
-def run_training(config: TrainConfig, env: gym.Env, run_dir: Path, steps_per_episode: int,
-                 buffer_dtype: str) -> TrainResult:
+def run_training(config: TrainConfig, env: gym.Env, run_dir: Path) -> TrainResult:
     """Call ``train``; trainer.py is imported here, so that an error in it (a syntax error, say)
     is one that removes the new run folder."""
     from trainer import configure_torch, train
 
     configure_torch(config.device)
-    return train(env, run_dir, config, steps_per_episode=steps_per_episode,
-                 buffer_dtype=buffer_dtype)
+    return train(env, run_dir, config, steps_per_episode=config.steps_per_episode(),
+                 buffer_dtype=config.buffer_dtype())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,11 +122,11 @@ def run(config: TrainConfig) -> int:
     if config.q_network.startswith("bitwise") and config.env != "bit_flip":
         fail(f"argument --q_network: {config.q_network} scores one action per bit; "
              "bit_flip only")
-    env, steps_per_episode, buffer_dtype = make_env(config)
+    env = make_env(config)
     run_dir = make_run_dir(config.log_dir, config.run_name_or_default())
     print(f"run folder: {run_dir}", flush=True)
     try:
-        result = run_training(config, env, run_dir, steps_per_episode, buffer_dtype)
+        result = run_training(config, env, run_dir)
     except BaseException:  # a crash, or Ctrl-C before train() began
         remove_if_no_epoch(run_dir)
         raise

@@ -43,7 +43,7 @@ class SawyerActionDiscretize(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Attributes:
         max_episode_steps: steps per episode (the base env truncates after this many), 50 by
-            default; the trainer uses it as the episode length.
+            default: the episode length main.py trains with (``config.SAWYER_EPISODE_STEPS``).
     """
 
     def __init__(self, env: gym.Env) -> None:

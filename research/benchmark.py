@@ -218,19 +218,21 @@ def profile_training(env, steps_per_episode: int, num_epochs: int, seed: int,
 def profile_suite(seed: int, num_epochs: int = 200) -> None:
     from bit_flip_env import BitFlipEnv
 
-    setups = [(f"bit_flip {n} bits", lambda n=n: (BitFlipEnv(n), n, "uint8")) for n in (15, 25, 50)]
+    setups = [(f"bit_flip {n} bits", lambda n=n: (BitFlipEnv(n), TrainConfig(num_bits=n)))
+              for n in (15, 25, 50)]
     try:
         from sawyer_action_discretize import make_sawyer_reach_discrete
 
-        setups.append(("sawyer_reach", lambda: (make_sawyer_reach_discrete(), 50, "float32")))
+        setups.append(("sawyer_reach", lambda: (make_sawyer_reach_discrete(),
+                                                TrainConfig(env="sawyer_reach"))))
     except ImportError:
         print("(MuJoCo not installed: Sawyer skipped)")
     print(f"Milliseconds per epoch, HER future, mean over the first {num_epochs} epochs:\n")
     rows = []
     for name, make in setups:
-        env, steps_per_episode, buffer_dtype = make()
-        rows.append((name, profile_training(env, steps_per_episode, num_epochs, seed,
-                                            buffer_dtype)))
+        env, setting = make()  # the episode length and buffer dtype main.py would use
+        rows.append((name, profile_training(env, setting.steps_per_episode(), num_epochs, seed,
+                                            setting.buffer_dtype())))
     parts = list(rows[0][1])
     print("| run | " + " | ".join(parts) + " | total |")
     print("|---" * (len(parts) + 2) + "|")

@@ -58,6 +58,7 @@ from typing import Any
 import check_results
 import experiments
 from command_line import OneLineErrorParser, fail, integer_at_least
+from config import DEFAULTS, TrainConfig
 from course.docs import generated_docs
 from run_metrics import (
     HEADINGS,
@@ -141,8 +142,8 @@ def run_entry(spec: experiments.RunSpec, run_dirs: dict[int, Path],
     """The bands file's entry of one handout run, from the folders of its seeds (at least one),
     made in the writing ``measurement``."""
     measured = {seed: metrics_of_folder(path).to_dict() for seed, path in run_dirs.items()}
-    steps = spec.num_bits if spec.env == "bit_flip" else 50
-    worst = -16.0 * steps  # every episode fails: -1 at every step
+    steps = TrainConfig(env=spec.env, num_bits=spec.num_bits).steps_per_episode()
+    worst = -float(DEFAULTS.num_episodes * steps)  # every episode fails: -1 at every step
     bands = {
         "success": band([m["success"] for m in measured.values()], SUCCESS_FLOOR, 0.0, 1.0),
         "reward": band([m["reward"] for m in measured.values()],

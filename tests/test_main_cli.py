@@ -125,6 +125,14 @@ def test_a_sawyer_run_records_no_number_of_bits():
     assert config.parse_config(["--env", "sawyer_reach"]).to_dict()["num_bits"] is None
 
 
+def test_episode_length_and_buffer_dtype_follow_the_env():
+    bits = config.TrainConfig(num_bits=9)
+    sawyer = config.TrainConfig(env="sawyer_reach")
+    assert (bits.steps_per_episode(), bits.buffer_dtype()) == (9, "uint8")
+    assert (sawyer.steps_per_episode(), sawyer.buffer_dtype()) == (config.SAWYER_EPISODE_STEPS,
+                                                                   "float32")
+
+
 def test_existing_run_folder_is_never_reused(tmp_path):
     first = main.make_run_dir(str(tmp_path), "run")
     (first / "keep.txt").write_text("old run")

@@ -242,6 +242,12 @@ def test_truncates_after_50_steps_and_never_terminates(env):
         assert truncated is (step == 50)
 
 
+def test_episode_length_is_the_one_main_py_trains_with(env):
+    # config.py keeps its own copy of the length, so that reading it needs no MuJoCo.
+    config = importlib.import_module("config")
+    assert env.max_episode_steps == config.TrainConfig(env="sawyer_reach").steps_per_episode()
+
+
 def test_same_seed_gives_same_trajectory():
     goals_a, hands_a = _rollout(seed=7)
     goals_b, hands_b = _rollout(seed=7)
