@@ -23,6 +23,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from config import DEFAULTS
+
 
 class QNetwork(nn.Module):
     """Maps a goal-conditioned state to one Q-value per action.
@@ -39,7 +41,8 @@ class QNetwork(nn.Module):
     state size (12 for 6 bits, 4 for the Sawyer arm's xy position and xy goal).
     """
 
-    def __init__(self, input_dim: int, num_actions: int, hidden_dim: int = 256) -> None:
+    def __init__(self, input_dim: int, num_actions: int,
+                 hidden_dim: int = DEFAULTS.hidden_dim) -> None:
         super().__init__()
         self.hidden = nn.Linear(input_dim, hidden_dim)
         self.output = nn.Linear(hidden_dim, num_actions)
@@ -69,7 +72,7 @@ class MLPQNetwork(nn.Module):
     bits only.
     """
 
-    def __init__(self, state_dim: int, num_actions: int, hidden_dim: int = 256,
+    def __init__(self, state_dim: int, num_actions: int, hidden_dim: int = DEFAULTS.hidden_dim,
                  num_layers: int = 3, goal_relative: bool = False) -> None:
         super().__init__()
         if num_layers < 1:
