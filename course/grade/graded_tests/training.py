@@ -31,12 +31,26 @@ import numpy as np
 from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe
 from course.grade.graded_tests.replay import replay_training
 
+REFERENCE_ROOT = Path(__file__).resolve().parents[3]
+
+
+def _given_defaults() -> Any:
+    """``config.DEFAULTS`` of the grader's own root: the settings of the handout's train."""
+    if str(REFERENCE_ROOT) not in sys.path:
+        sys.path.insert(0, str(REFERENCE_ROOT))
+    from config import DEFAULTS
+
+    return DEFAULTS
+
+
 TIME_LIMIT_S = 180.0
 NUM_EPOCHS = 100
 NUM_BITS = 6
-NUM_EPISODES = 16  # episodes per epoch, the given train's default
+NUM_EPISODES = _given_defaults().num_episodes  # episodes per epoch: the given train's default
 HER_TYPE = "final"
-SEED = 42  # of training, in the child and in the grader's replay alike
+# The grader's own choice, not main.py's default: the seed the public twin trains with and at
+# which the reference was checked; of training, in the child and in the grader's replay alike.
+SEED = 42
 # Records kept of the child's training: every episode train asks for, and 4 times the adds of a
 # correct 'final' relabeling (an original and a copy of each of at most NUM_BITS steps).
 MAX_EPISODES = NUM_EPOCHS * NUM_EPISODES
@@ -45,7 +59,6 @@ MAX_VALUES = 2 * NUM_BITS  # numbers of the longest value an honest record holds
 EVAL_EPISODES = 1000  # the standard error of a rate near 0.95 is then under 0.01
 EVAL_SEED = 20_251_216  # not the training seed (42): start states and goals the child never drew
 PASS_RATE = 0.9  # the reference's greedy policy succeeds in every episode; chance is far below
-REFERENCE_ROOT = Path(__file__).resolve().parents[3]
 # The public test that mirrors the graded one (see GradedTest.public_twins).
 PUBLIC_TWINS: dict[str, tuple[str, ...]] = {
     "train.six_bits_final":
