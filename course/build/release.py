@@ -25,7 +25,7 @@ from typing import Any
 from course.build import make_autograder, make_handout
 from course.build.markers import MarkerErrors
 from course.build.version import VERSION_FILE as AUTOGRADER_VERSION_FILE  # the grader reads it
-from course.docs import generated_docs, grading_summary, listing
+from course.docs import generated_docs, graded_tables, grading_summary, listing, nonsense, one_slip
 from course.docs.generated_docs import replace_block
 
 REPO = Path(__file__).resolve().parents[2]
@@ -63,8 +63,10 @@ def release_version(root: Path, handout: dict[str, tuple[bytes, int]],
 
 def stale_pages(root: Path) -> list[str]:
     """What is generated from the points file and the graded tests (the autograder's, in
-    ``course/``) but no longer agrees with them: ``root``'s HOMEWORK.md grading table and
-    course/HIDDEN_TESTS.md, each with the command that regenerates it."""
+    ``course/``) but no longer agrees with them: ``root``'s HOMEWORK.md grading table,
+    course/HIDDEN_TESTS.md, and course/README.md's tables made by grading where the grader, the
+    reference or their rows changed since (``course/docs/graded_tables.py``), each with the
+    command that regenerates it."""
     stale = []
     homework = (root / "HOMEWORK.md").read_text(encoding="utf-8")
     if replace_block(homework, "grading", grading_summary.current_table()) != homework:
@@ -72,6 +74,8 @@ def stale_pages(root: Path) -> list[str]:
     stale += generated_docs.stale_blocks(root)
     if not listing.page_is_current():
         stale.append("course/HIDDEN_TESTS.md (run python -m course.listing --write)")
+    stale += [problem for table in (one_slip.TABLE, nonsense.TABLE)
+              if (problem := graded_tables.staleness(table, root))]
     return stale
 
 

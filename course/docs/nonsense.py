@@ -13,27 +13,25 @@ run_episode's step is nonsense. The grader must never give a row more than the T
 The table of course/README.md, between the whole lines ``<!-- BEGIN GENERATED nonsense -->`` and
 ``<!-- END GENERATED nonsense -->``, gives each row's points from the TA and from the grader.
 
-    python -m course.nonsense            # grade every row and print the table (minutes)
-    python -m course.nonsense --write    # and write it into course/README.md
+    python -m course.nonsense            # grade every row and print the tables (minutes)
+    python -m course.nonsense --write    # and write them, with their inputs' digest, in the README
+    python -m course.nonsense --check    # grade every row; exit 1 unless the README agrees
 
-A tooling test (course/tests/test_nonsense.py) grades the rows again, fails while the README says
-something else or a row earns more than its TA points, and grades submissions assembled from the
-parts (Hypothesis) to check that none earns more than its parts earn alone.
+Every command refuses a grading where a row earns more than its TA points. The block ends with
+the digest of what its grading read (``course/docs/graded_tables.py``): a fast test
+(course/tests/test_nonsense.py) and ``course.release`` refuse while the grader, the reference or
+these parts have changed since the tables were graded.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-import tempfile
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from course.docs import one_slip
-from course.docs.generated_docs import read_block, replace_block
+from course.docs import graded_tables, one_slip
 from course.docs.one_slip import FINAL, FUTURE, RANDOM, STEP
 from course.grade import report
 
@@ -193,7 +191,6 @@ MIXES: dict[str, dict[str, str]] = {
 }
 ROWS: dict[str, dict[str, str]] = {**ALONE, **MIXES}
 SHORT = one_slip.SHORT
-TIME_LIMIT_S = one_slip.TIME_LIMIT_S
 
 
 def points(path: Path = POINTS) -> dict[str, float]:
@@ -244,12 +241,6 @@ def row_submissions() -> dict[str, dict[str, str]]:
     return {name: submission(parts) for name, parts in ROWS.items()}
 
 
-def grade_all(submissions: Mapping[str, Mapping[str, str]], folder: Path,
-              jobs: int = 2) -> dict[str, report.Grading]:
-    """Every submission graded on every test, each in a fresh process (``one_slip.grade_all``)."""
-    return one_slip.grade_all(submissions, folder, jobs)
-
-
 def parts_table() -> str:
     rows = ["| part | TODO | what it does | the tests a TA passes in its region, and why |",
             "|---|---|---|---|"]
@@ -264,56 +255,89 @@ def parts_table() -> str:
     return "\n".join(rows)
 
 
+BY_REGION = (*TODOS, None)  # the grader's points by region: the four TODOs, then training
+
+
 def table(gradings: Mapping[str, report.Grading]) -> str:
     """The Markdown tables: the parts, then one row per graded submission in ``ROWS`` order."""
     test_points = points()
     rows = ["| fill | final | future | random | run_episode step | a TA gives | the grader "
-            "gives |", "|---|---|---|---|---|---|---|"]
+            "gives | the grader by region: final / future / random / step / training |",
+            "|---|---|---|---|---|---|---|---|"]
     for name, grading in gradings.items():
         parts = ROWS[name]
         cells = " | ".join(f"`{parts[todo]}`" if todo in parts else "correct" for todo in TODOS)
+        by_region = " / ".join(f"{earned(grading, todo):g}" for todo in BY_REGION)
         rows.append(f"| `{name}` | {cells} | {ta_points(parts, test_points):g} | "
-                    f"{grading.score:g} |")
+                    f"{grading.score:g} | {by_region} |")
     return parts_table() + "\n\n" + "\n".join(rows)
 
 
-def readme_table(text: str) -> str:
-    """The generated block of course/README.md's text; ``ValueError`` without its markers."""
-    return read_block(text, BLOCK)
+@dataclass(frozen=True)
+class Row:
+    """One graded row of the table, as course/README.md has it."""
+
+    ta: float  # the points a TA gives
+    grader: float  # the points the grader gave
+    by_region: dict[str | None, float]  # the grader's points per TODO (None: training)
+
+
+def read_rows(block: str) -> dict[str, Row]:
+    """The graded rows of the README's block (its second table), by name."""
+    rows = {}
+    for line in block.split("\n\n")[1].splitlines()[2:]:
+        cells = [cell.strip() for cell in line.strip("|").split(" | ")]
+        by_region = [float(value) for value in cells[7].split(" / ")]
+        rows[cells[0].strip("`")] = Row(float(cells[5]), float(cells[6]),
+                                        dict(zip(BY_REGION, by_region, strict=True)))
+    return rows
+
+
+def bound(alone: Mapping[str, Mapping[str | None, float]],
+          parts: Mapping[str, str]) -> tuple[float, dict[str, float]]:
+    """The most a submission of ``parts`` (TODO -> part) may earn, from ``alone`` (each row of
+    ``ALONE`` -> its points by region): what each part earns alone in its region (a correct
+    region every point of its tests), and the training points that every part alone keeps; with
+    the bound of each region, for messages."""
+    test_points = points()
+    part_rows = {(todo, part): name for name, row_parts in ALONE.items()
+                 for todo, part in row_parts.items()}
+    per_region = {}
+    for todo in TODOS:
+        per_region[SHORT[todo]] = (alone[part_rows[(todo, parts[todo])]][todo] if todo in parts
+                                   else sum(value for test, value in test_points.items()
+                                            if region_of(test) == todo))
+    per_region["training"] = min(alone[part_rows[(todo, part)]][None]
+                                 for todo, part in parts.items())
+    return sum(per_region.values()), per_region
+
+
+def refusal(gradings: Mapping[str, report.Grading]) -> str | None:
+    """Why the tables cannot be written: a test the grader passes that a TA does not, or a mix
+    that earns more than its parts earn alone."""
+    over = {}
+    for name, grading in gradings.items():
+        ta = ta_passes(ROWS[name], [test.name for test in grading.tests])
+        extra = [test.name for test in grading.tests if test.score and test.name not in ta]
+        if extra:
+            over[name] = extra
+    if over:
+        return f"the grader gives points a TA does not: {over}"
+    alone = {name: {todo: earned(gradings[name], todo) for todo in BY_REGION} for name in ALONE}
+    above = {name: (gradings[name].score, bound(alone, ROWS[name])) for name in MIXES
+             if gradings[name].score > bound(alone, ROWS[name])[0]}
+    return f"mixes earn more than their parts alone: {above}" if above else None
+
+
+TABLE = graded_tables.GradedTable(
+    block=BLOCK, command="python -m course.nonsense",
+    modules=("course/docs/nonsense.py", "course/docs/one_slip.py"),
+    submissions=row_submissions, table=table, refusal=refusal)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m course.nonsense",
-        description="Grade every nonsense row and print the tables (or write them into "
-                    "course/README.md).")
-    parser.add_argument("--write", action="store_true", help="write the tables into the README")
-    parser.add_argument("--jobs", type=int, default=2, help="submissions graded at once")
-    args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error("--jobs must be at least 1")
-    text = README.read_text(encoding="utf-8")
-    try:
-        readme_table(text)
-    except ValueError as problem:
-        print(f"nonsense: error: course/README.md {problem}", file=sys.stderr)
-        return 1
-    start = time.monotonic()
-    with tempfile.TemporaryDirectory(prefix="nonsense-") as folder:
-        gradings = grade_all(row_submissions(), Path(folder), args.jobs)
-    block = table(gradings)
-    print(block)
-    over = [name for name, grading in gradings.items()
-            if grading.score > ta_points(ROWS[name])]
-    print(f"graded {len(ROWS)} submissions in {time.monotonic() - start:.0f} s", file=sys.stderr)
-    if over:
-        print(f"nonsense: error: the grader gives more than the TA to {over}", file=sys.stderr)
-        return 1
-    if args.write:
-        README.write_text(replace_block(README.read_text(encoding="utf-8"), BLOCK, block),
-                          encoding="utf-8")
-        print(f"wrote the tables into {README}", file=sys.stderr)
-    return 0
+    return graded_tables.main(TABLE, "Grade every nonsense row and print the tables (or write "
+                              "them, with their inputs' digest, into course/README.md).", argv)
 
 
 if __name__ == "__main__":

@@ -7,27 +7,24 @@ table of course/README.md, between the whole lines ``<!-- BEGIN GENERATED one-sl
 is the correct fills of all four regions, which must lose nothing.
 
     python -m course.one_slip            # grade every fill and print the table (minutes)
-    python -m course.one_slip --write    # and write it into course/README.md
+    python -m course.one_slip --write    # and write it, with its inputs' digest, into the README
+    python -m course.one_slip --check    # grade every fill; exit 1 unless the README agrees
 
-A tooling test (course/tests/test_one_slip.py) grades the fills again and fails while the README
-says something else, e.g. after a change of the points or of the graded tests.
+The block ends with the digest of what its grading read (``course/docs/graded_tables.py``): a
+fast test (course/tests/test_one_slip.py) and ``course.release`` refuse while the grader, the
+reference or these fills have changed since the table was graded.
 """
 
 from __future__ import annotations
 
-import argparse
-import multiprocessing
 import sys
-import tempfile
-import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from course.build.markers import fill_regions
-from course.docs.generated_docs import read_block, replace_block
-from course.grade import grade, report
+from course.docs import graded_tables
+from course.grade import report
 from course.grade.submission import STUDENT_FILES
 
 REPO = Path(__file__).resolve().parents[2]
@@ -257,9 +254,6 @@ FILLS: dict[str, Fill] = {
                                        "episode_experience.append(")),
 }
 CORRECT_ROW = "all_correct"  # the correct fills of every region together: nothing lost
-# Every child's time limit here: far above any group's own, so that a busy machine cannot make a
-# test time out and change the table. No fill loops forever.
-TIME_LIMIT_S = 600.0
 
 
 def submission(fills: Mapping[str, str], root: Path = REPO) -> dict[str, str]:
@@ -272,29 +266,6 @@ def fill_submissions() -> dict[str, dict[str, str]]:
     """Every row's submission: the correct fills first, then one per fill."""
     return {CORRECT_ROW: submission(CORRECT),
             **{name: submission({fill.todo: fill.code}) for name, fill in FILLS.items()}}
-
-
-def grade_all(submissions: Mapping[str, Mapping[str, str]], folder: Path,
-              jobs: int = 2) -> dict[str, report.Grading]:
-    """Grade every submission on every test, ``jobs`` at a time, from the files in ``folder``."""
-    for name, files in submissions.items():
-        (folder / name).mkdir(parents=True)
-        for file, text in files.items():
-            (folder / name / file).write_text(text, encoding="utf-8")
-
-    # Each submission in a fresh process, as --batch grades: nothing of one grading (imports,
-    # sys.path, signal handlers) reaches another.
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        gradings = pool.map(_grade_one, [folder / name for name in submissions])
-        return dict(zip(submissions, gradings, strict=True))
-
-
-def _grade_one(folder: Path) -> report.Grading:
-    start = time.monotonic()
-    grading = grade.grade_submission(folder, jobs=1, time_limit_s=TIME_LIMIT_S)
-    print(f"{folder.name}: {grading.score:g} / {grading.max_score:g} "
-          f"({time.monotonic() - start:.0f} s)", file=sys.stderr, flush=True)
-    return grading
 
 
 def lost(grading: report.Grading) -> tuple[list[str], float]:
@@ -317,38 +288,14 @@ def table(gradings: Mapping[str, report.Grading]) -> str:
     return "\n".join(rows)
 
 
-def readme_table(text: str) -> str:
-    """The generated block of course/README.md's text; ``ValueError`` without its markers."""
-    return read_block(text, BLOCK)
+TABLE = graded_tables.GradedTable(
+    block=BLOCK, command="python -m course.one_slip", modules=("course/docs/one_slip.py",),
+    submissions=fill_submissions, table=table)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m course.one_slip",
-        description="Grade every one-slip fill and print the table (or write it into "
-                    "course/README.md).")
-    parser.add_argument("--write", action="store_true", help="write the table into the README")
-    parser.add_argument("--jobs", type=int, default=2, help="submissions graded at once")
-    args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error("--jobs must be at least 1")
-    text = README.read_text(encoding="utf-8")
-    try:
-        readme_table(text)
-    except ValueError as problem:
-        print(f"one_slip: error: course/README.md {problem}", file=sys.stderr)
-        return 1
-    start = time.monotonic()
-    with tempfile.TemporaryDirectory(prefix="one-slip-") as folder:
-        block = table(grade_all(fill_submissions(), Path(folder), args.jobs))
-    print(block)
-    print(f"graded {len(FILLS) + 1} submissions in {time.monotonic() - start:.0f} s",
-          file=sys.stderr)
-    if args.write:
-        README.write_text(replace_block(README.read_text(encoding="utf-8"), BLOCK, block),
-                          encoding="utf-8")
-        print(f"wrote the table into {README}", file=sys.stderr)
-    return 0
+    return graded_tables.main(TABLE, "Grade every one-slip fill and print the table (or write "
+                              "it, with its inputs' digest, into course/README.md).", argv)
 
 
 if __name__ == "__main__":

@@ -1,24 +1,28 @@
 """Course tooling: one slip costs points once, and course/README.md's one-slip table is current.
 
-Every fill of course/docs/one_slip.py (one TODO region filled with one slip, the reference
-elsewhere) and the correct fills together are graded on every test, once for this module: minutes,
-since each submission is trained. The README's generated table must be what that grading gives now.
-Four slips of form, each against one instruction of the handout, must fail exactly the graded test
-of that instruction (whose message names it) and keep every other point, training included; and the
-public tests that fail must be exactly that instruction's, with a message naming it.
+The table gives what grading every fill of course/docs/one_slip.py (one TODO region filled with
+one slip, the reference elsewhere) on every test takes: minutes, since each submission is trained,
+so ``python -m course.one_slip --write`` grades them and writes the table with the digest of its
+inputs, and a fast test here fails while the grader, the reference or the fills differ from what
+that grading read. Four slips of form, each against one instruction of the handout, must fail
+exactly the graded test of that instruction and keep every other point, training included (the
+table), with a message naming the instruction (graded here, on that test's group); and the public
+tests that fail must be exactly that instruction's, with a message naming it.
 """
 
 import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
-from course.docs import one_slip
-
-pytestmark = pytest.mark.slow  # grades submissions end to end
+from course.docs import graded_tables, one_slip
+from course.grade import grade
+from course.grade.graded_tests import build_suite
+from course.tests import fills
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,36 +47,60 @@ SLIPS = {
 }
 
 
-@pytest.fixture(scope="module")
-def submissions(tmp_path_factory):
-    return tmp_path_factory.mktemp("slips")
+def table_rows():
+    """fill -> (the tests it fails, the points it loses), from course/README.md's table."""
+    block = graded_tables.without_digest(graded_tables.readme_block(
+        one_slip.TABLE, one_slip.README.read_text(encoding="utf-8")))
+    rows = {}
+    for line in block.splitlines()[2:]:
+        name, _, _, tests, points = (cell.strip() for cell in line.strip("|").split(" | "))
+        rows[name.strip("`")] = ([] if tests == "none" else
+                                 [test.strip("`") for test in tests.split(", ")], float(points))
+    return rows
 
 
-@pytest.fixture(scope="module")
-def graded(submissions):
-    return one_slip.grade_all(one_slip.fill_submissions(), submissions)
+def test_readme_one_slip_table_was_graded_on_the_current_inputs():
+    # The grader, the reference and the fills as the table's grading read them (by digest): a
+    # change to any makes this fail until python -m course.one_slip --write grades them again.
+    assert graded_tables.staleness(one_slip.TABLE) is None
 
 
-def test_readme_one_slip_table_is_what_grading_the_fills_gives_now(graded):
-    readme = one_slip.readme_table(one_slip.README.read_text(encoding="utf-8"))
-    now = one_slip.table(graded)
-    differ = {row.split(" | ")[0].strip("| `") for row in set(now.splitlines())
-              - set(readme.splitlines())}
-    # What the grader said on the rows that changed: a slip's new verdict, or a machine fault.
-    said = {name: {test.name: test.message[:300] for test in graded[name].tests
-                   if test.status == "failed"} for name in differ}
-    assert readme == now, f"run python -m course.one_slip --write; the rows now: {said}"
+def test_readme_one_slip_table_has_a_row_for_every_fill():
+    assert list(table_rows()) == [one_slip.CORRECT_ROW, *one_slip.FILLS]
 
 
-def test_the_correct_fills_lose_nothing(graded):
-    grading = graded[one_slip.CORRECT_ROW]
-    assert grading.score == grading.max_score > 0, \
-        {test.name: test.message for test in grading.tests if test.status != "passed"}
+def test_the_correct_fills_lose_nothing():
+    assert table_rows()[one_slip.CORRECT_ROW] == ([], 0.0)
 
 
 @pytest.mark.parametrize("name", SLIPS)
-def test_one_slip_fails_exactly_the_test_of_its_instruction(graded, name):
-    failed = {test.name: test.message for test in graded[name].tests if test.status != "passed"}
+def test_one_slip_loses_only_the_test_of_its_instruction_training_included(name):
+    assert table_rows()[name][0] == [SLIPS[name][0]]
+
+
+@pytest.fixture(scope="module")
+def graded_in_their_groups(tmp_path_factory):
+    """Each slip graded on the group of the test it must fail (the table has the rest)."""
+    groups = {test.name: test.group for test in build_suite()[1]}
+    folder = tmp_path_factory.mktemp("slips")
+
+    def grade_slip(name):
+        fill = one_slip.FILLS[name]
+        submission = fills.write(folder / name, fills.submission({fill.todo: fill.code}))
+        failing = SLIPS[name][0]
+        group_tests = [test for test, group in groups.items() if group == groups[failing]]
+        return grade.grade_submission(submission, only=group_tests, jobs=1)
+
+    with ThreadPoolExecutor(2) as pool:
+        return dict(zip(SLIPS, pool.map(grade_slip, SLIPS), strict=True))
+
+
+@pytest.mark.slow  # grades a group of tests per slip
+@pytest.mark.parametrize("name", SLIPS)
+def test_one_slip_fails_the_test_of_its_instruction_with_a_message_naming_it(
+        graded_in_their_groups, name):
+    failed = {test.name: test.message for test in graded_in_their_groups[name].tests
+              if test.status != "passed"}
     assert list(failed) == [SLIPS[name][0]], failed
     assert SLIPS[name][1] in failed[SLIPS[name][0]]
 
@@ -88,6 +116,7 @@ def failures(report):
     return found
 
 
+@pytest.mark.slow  # runs two public test files per slip
 @pytest.mark.parametrize("name", SLIPS)
 def test_one_slip_fails_one_public_test_that_names_the_rule(name, tmp_path):
     workspace = tmp_path / "workspace"
