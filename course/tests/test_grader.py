@@ -18,6 +18,7 @@ from course.docs import listing
 from course.grade import grade, report
 from course.grade.graded_tests import build_suite
 from course.grade.submission import STUDENT_FILES, find_submission
+from course.term import batch
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -218,7 +219,7 @@ def test_a_folder_of_submissions_gives_one_result_each_and_a_csv(tmp_path):
         for name, text in reference_files().items():
             archive.writestr(f"dave_hw3/{name}", text)
     out = tmp_path / "grades"
-    rows = grade.grade_batch(folder, out, only=["final.copies"], jobs=2)
+    rows = batch.grade_batch(folder, out, only=["final.copies"], jobs=2)
     assert [row["student"] for row in rows] == ["alice", "bob", "carol", "dave"]
     assert [row["score"] for row in rows] == [2, 0, 0, 2]
     assert [row.get("changed_given_code") for row in rows] == ["", "", "", ""]
@@ -285,8 +286,8 @@ def test_changes_outside_the_todos_are_listed_for_the_student(tmp_path):
     assert "Changes outside the TODO regions: the grader runs the handout's given code" in note
     assert "train() changed (lines" in note
     assert "_helper() added" in note and "bit_flip_env.X = 1 added" in note
-    assert grade.changed_given_code(grading.changes).startswith("trainer.py: train() changed")
-    assert "_helper" not in grade.changed_given_code(grading.changes)  # a helper is no change
+    assert batch.changed_given_code(grading.changes).startswith("trainer.py: train() changed")
+    assert "_helper" not in batch.changed_given_code(grading.changes)  # a helper is no change
 
 
 def test_changed_only_lists_just_the_students_who_changed_given_code(tmp_path, capsys):
@@ -310,7 +311,7 @@ def test_added_helpers_and_module_level_names_are_not_changes_to_given_code(tmp_
     submission = write_submission(tmp_path / "helpers", files)
     grading = grade.grade_submission(submission, only=["final.copies"], jobs=1)
     note = report.results_json(grading)["output"]
-    assert grade.changed_given_code(grading.changes) == ""
+    assert batch.changed_given_code(grading.changes) == ""
     assert "Helpers you added" in note and "_RNG = np.random.default_rng() added" in note
     assert "_store_relabeled() added" in note
     assert "Changes outside the TODO regions" not in note and "not graded" not in note
@@ -331,5 +332,5 @@ def test_an_added_statement_that_rebinds_a_given_name_is_a_change(tmp_path):
     files["trainer.py"] += "\n\nReplayBuffer = list\n"
     submission = write_submission(tmp_path / "rebinds", files)
     grading = grade.grade_submission(submission, only=["final.copies"], jobs=1)
-    assert grade.changed_given_code(grading.changes) == "trainer.py: ReplayBuffer = list added " \
+    assert batch.changed_given_code(grading.changes) == "trainer.py: ReplayBuffer = list added " \
         f"(line {files['trainer.py'].count(chr(10))})"

@@ -3,7 +3,7 @@ check) and on what the grader holds and removes, each shown to stop nothing and 
 
 The end-to-end tests grade one small group (``final.copies``, and the ``run_episode`` tests as
 the honest neighbours of a child under attack) in the layout the attack targets: one submission
-(``grade.grade_submission``), a batch (``grade.grade_batch``, or ``python -m course.grade
+(``grade.grade_submission``), a batch (``batch.grade_batch``, or ``python -m course.grade
 --batch``) and the similarity check as a TA runs it (``python -m course.similarity``).
 """
 
@@ -26,7 +26,7 @@ import pytest
 from course.grade import grade, report
 from course.sandbox import isolation, sandbox
 from course.sandbox.scratch import remove_tree
-from course.term import similarity, term
+from course.term import batch, similarity, term
 from course.tests import fills
 
 REPO = Path(__file__).resolve().parents[2]
@@ -281,7 +281,7 @@ def test_a_killed_grading_process_becomes_its_row_and_the_neighbour_is_graded(tm
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     out = tmp_path / "grades"
-    grade.grade_batch(export, out, worker=killed_for_broken, only=ONLY, jobs=1)
+    batch.grade_batch(export, out, worker=killed_for_broken, only=ONLY, jobs=1)
     rows = {row["student"]: row for row in read_csv(out / term.SCORES_CSV)}
     assert "grading process was killed" in rows["broken"]["problem"]
     assert rows["honest"]["score"] == "2.0" and not rows["honest"]["problem"]

@@ -15,7 +15,7 @@ import pytest
 
 from course.build import make_autograder, version
 from course.grade import grade, report
-from course.term import term
+from course.term import batch, term
 from course.tests.test_grader import reference_files, starter_files, write_submission
 
 # A staff tool's package, from course/requirements.txt (CI installs it; a checkout with only
@@ -71,7 +71,7 @@ def graded_export(tmp_path_factory):
     folder = tmp_path_factory.mktemp("term")
     export = make_export(folder / "export")
     out = folder / "grades"
-    grade.grade_batch(export, out, only=ONLY, jobs=1)
+    batch.grade_batch(export, out, only=ONLY, jobs=1)
     return export, out
 
 
