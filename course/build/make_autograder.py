@@ -30,7 +30,7 @@ SCRIPTS = ("setup.sh", "run_autograder")
 # starts two files by path, not by import: the child's first program (isolation.py's LAUNCHER)
 # and the probe it copies into the child's view (sandbox.py's PROBE_SCRIPT).
 GRADING_ENTRY_POINTS = ("course.grade.__main__", "course.sandbox.launcher", "course.grade.probe")
-# The data grading reads from course/ (grade.py's DEFAULT_POINTS).
+# The data grading reads from course/ (course/grade/points.py's DEFAULT_POINTS).
 GRADING_DATA = ("course/points.json",)
 
 

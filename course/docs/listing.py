@@ -4,8 +4,9 @@
     python -m course.listing --write           # regenerate course/HIDDEN_TESTS.md from it
     python -m course.listing --check           # exit 1 if course/HIDDEN_TESTS.md is out of date
 
-Points and visibility come from ``course/points.json``; the description and the public twins
-(the tests in ``tests/`` that check the same rule in the handout) from ``course/graded_tests``.
+Points and visibility come from ``course/points.json`` (read by ``course/grade/points.py``); the
+description and the public twins (the tests in ``tests/`` that check the same rule in the
+handout) from ``course/grade/graded_tests``.
 Hiding a graded test in points.json does not take its twins out of the handout: the table marks
 such a test "twin ships", and the handout builder says so for each of them.
 """
@@ -13,41 +14,18 @@ such a test "twin ships", and the handout builder says so for each of them.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from course.grade import report
 from course.grade.graded_tests import build_suite, shipping_twins
 from course.grade.graded_tests.base import GradedTest
+from course.grade.points import DEFAULT_POINTS, load_points
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_POINTS = Path(__file__).resolve().parents[1] / "points.json"
 HIDDEN_TESTS_PAGE = Path(__file__).resolve().parents[1] / "HIDDEN_TESTS.md"
 PUBLIC = report.PUBLIC
-
-
-VISIBILITIES = ("visible", "hidden", "after_due_date", "after_published")
-
-
-def load_points(path: Path = DEFAULT_POINTS,
-                tests: Sequence[GradedTest] | None = None) -> dict[str, dict[str, Any]]:
-    """Points and visibility per test, checked; with ``tests``, the file must name exactly
-    theirs. Raises ``ValueError`` with what is wrong."""
-    entries = json.loads(path.read_text(encoding="utf-8"))["tests"]
-    if tests is not None:
-        names = {test.name for test in tests}
-        missing, extra = sorted(names - set(entries)), sorted(set(entries) - names)
-        if missing or extra:
-            raise ValueError(f"{path}: no points for {missing}; points for unknown tests {extra}")
-    for name, entry in entries.items():
-        if not isinstance(entry.get("points"), int | float) or entry["points"] < 0:
-            raise ValueError(f"{path}: {name}: points must be a number >= 0")
-        if entry.get("visibility") not in VISIBILITIES:
-            raise ValueError(f"{path}: {name}: visibility must be one of {VISIBILITIES}")
-    return entries
 
 
 def rows(tests: list[GradedTest], points: dict[str, dict[str, Any]]) -> list[dict[str, str]]:

@@ -45,18 +45,17 @@ from typing import Any
 from course.build.markers import make_starter
 from course.build.project_files import runtime_files
 from course.build.version import grader_version
-from course.docs import listing
 from course.grade import report
 from course.grade.changes import changes_outside_regions, unified_diff
 from course.grade.graded_tests import build_suite
 from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Skipped
+from course.grade.points import DEFAULT_POINTS, load_points
 from course.grade.submission import STUDENT_FILES, Submission, find_submission
 from course.sandbox import isolation, scratch
 from course.sandbox.isolation import Isolation, IsolationUnavailable
 from course.sandbox.sandbox import ChildRun, run_probes
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_POINTS = listing.DEFAULT_POINTS
 DEFAULT_MEMORY_MB = 4096
 # The grading process's own address space: the children's records are capped, and so is it, so
 # that a flood ends in a grader error with a message rather than in a machine out of memory. In a
@@ -364,7 +363,7 @@ def grade_submission(
     isolation.check_protected(isolation_, [root, Path(path), *protected])
     import_trusted_modules(root)
     groups, tests = build_suite()
-    points = listing.load_points(points_path, tests)
+    points = load_points(points_path, tests)
     tests = select(tests, only)
     starters = reference_starters(root)
     submission: Submission = find_submission(path)
@@ -469,9 +468,11 @@ def limit_own_memory(megabytes: int) -> None:
 
 def print_list(points_path: Path) -> int:
     """``--list``: the table of the graded tests (see ``course.docs.listing``)."""
+    # Imported here: the table is a staff page's, and grading a submission needs none of it.
+    from course.docs import listing
     _, tests = build_suite()
     try:
-        points = listing.load_points(points_path, tests)
+        points = load_points(points_path, tests)
     except (OSError, ValueError) as problem:
         print(f"error: {problem}", file=sys.stderr)
         return 1
