@@ -25,7 +25,6 @@ the batch, ``course/term/term.py`` says who each submission is and writes what s
 from __future__ import annotations
 
 import argparse
-import errno
 import fnmatch
 import functools
 import importlib
@@ -45,7 +44,7 @@ from typing import Any
 from course.build.markers import make_starter
 from course.build.project_files import runtime_files
 from course.build.version import grader_version
-from course.grade import report
+from course.grade import messages, report
 from course.grade.changes import changes_outside_regions, unified_diff
 from course.grade.graded_tests import build_suite
 from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Skipped
@@ -64,12 +63,6 @@ DEFAULT_MEMORY_MB = 4096
 # at its peak and used 404 MB of memory, so the container's memory alone would stop the reference.
 GRADER_MEMORY_MB = 8192
 UNUSED_ADDRESS_SPACE_MB = 1024
-SIGNATURES = {
-    "update_replay_buffer": "update_replay_buffer(replay_buffer, episode_experience, her_type, "
-                            "env_reward_function, num_relabeled=4)",
-    "run_episode": "run_episode(env, q_net, steps_per_episode)",
-    "train": "train(env, run_dir, config, *, steps_per_episode, ...)",
-}
 MAX_DIFF_LINES = 400
 
 
@@ -170,79 +163,10 @@ class Deadline:
         return min(limit_s, left) if left >= self.MIN_CHILD_S else 0.0
 
     def message(self) -> str:
-        return (f"not run: the grader's total time ({self.seconds:g} s) ran out before this "
-                "test's turn, after other tests of your code used their time limits; make "
-                "those finish (is there a loop that never ends?)")
+        return messages.deadline_message(self.seconds)
 
 
 # --- turning what came back into verdicts ---------------------------------------------------------
-
-def disk_message(errno_: int | None) -> str | None:
-    """The one line for an error of a full disk or of too large a file, naming the limit."""
-    limits = isolation.LIMITS
-    if errno_ == errno.EFBIG:
-        return (f"a file your code wrote grew past {limits.file_mb} MB, the largest file the "
-                "grader allows (File too large)")
-    if errno_ == errno.ENOSPC:
-        return (f"the disk ran full (No space left on device): your code may hold "
-                f"{limits.disk_mb} MB on disk, workspace and temporary files together")
-    return None
-
-
-def error_message(record: dict[str, Any], run: ChildRun) -> str:
-    error = record["error"]
-    kind, message, where = error["type"], error["message"], error.get("where")
-    at = f" ({where})" if where else ""
-    disk = disk_message(error.get("errno"))
-    if disk:
-        module = f"importing {record['module']}.py failed: " if record.get("phase") == "import" \
-            else ""
-        return f"{module}{disk}{at}"
-    if record.get("phase") == "import":
-        text = f"importing {record['module']}.py failed: {kind}: {message}{at}"
-        if error.get("text"):
-            text += f"\n    {error['text']}"
-        return text
-    if kind == "NotImplementedError":
-        return f"not implemented yet: {message}{at}"
-    if kind == "MemoryError":
-        return (f"ran out of memory (the limit is {run.memory_limit_mb} MB){at}; is something "
-                "growing without bound?")
-    text = f"{kind}: {message}{at}"
-    if error.get("signature"):
-        function = error["signature"].split("(")[0]
-        expected = SIGNATURES.get(function)
-        text += f"\nyour function is {error['signature']}"
-        if expected:
-            text += f"; the grader calls {expected}, as the handout defines it"
-    if error.get("traceback"):
-        text += f"\n{error['traceback'].rstrip()}"
-    return text
-
-
-def missing_message(probe_id: str, run: ChildRun) -> str:
-    if run.not_run:
-        return run.not_run
-    if run.rejected:
-        return (f"no result for this test's probe ({probe_id}): the grader stopped reading the "
-                f"records of the process running your code at {run.rejected}; code must not "
-                "write to the grader's channels")
-    running = next((p for p in reversed(run.started) if p not in run.records), probe_id)
-    if run.stopped:
-        return f"stopped in probe {running}: {run.stopped}"
-    if run.timed_out:
-        return (f"timed out: your code was still running after {run.time_limit_s:.0f} s "
-                f"(in probe {running}); is there a loop that never ends?")
-    tail = run.output.strip()[-600:]
-    code = run.returncode
-    how = f"was killed by signal {-code}" if code is not None and code < 0 else \
-        f"exited with status {code}"
-    text = (f"the process running your code {how} before this test's probe ({probe_id}) "
-            "finished; code must not exit, kill its process or crash the interpreter")
-    if code is not None and code < 0:
-        text += f" (a memory limit of {run.memory_limit_mb} MB applies)"
-    return text + (f"\nlast output:\n{tail}" if tail else "")
-
 
 # What the grading process runs to see whether it can build an environment that a probe may
 # skip for (``probe.Skip``), from the grader's root: only where this fails is a test skipped.
@@ -277,9 +201,7 @@ def skipped_status(record: dict[str, Any], root: Path) -> tuple[str, str]:
     reason, environment = record.get("reason", ""), record.get("environment")
     if not environment_available(environment, root):
         return "skipped", reason
-    return "failed", (f"your code raised ImportError while the {environment or 'needed'} "
-                      f"environment was built ({reason}); the environment is available to the "
-                      "grader, so this is a failure, not a skip")
+    return "failed", messages.refused_skip_message(environment, reason)
 
 
 def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> tuple[str, str]:
@@ -290,11 +212,11 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
         run = runs[probe_id]
         record = run.record(probe_id)
         if record is None or run.stopped:  # a child stopped at a limit earns none of its probes
-            return "failed", missing_message(probe_id, run)
+            return "failed", messages.missing_message(probe_id, run)
         if record["event"] == "skipped":
             return skipped_status(record, root)
         if record["event"] == "error":
-            return "failed", error_message(record, run)
+            return "failed", messages.error_message(record, run)
         data[probe_id] = record["data"]
     try:
         return "passed", test.check(data)
@@ -303,8 +225,7 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
     except Skipped as skip:
         return "skipped", str(skip)
     except Exception as error:  # a value shaped unlike anything the check expects
-        return "failed", (f"the grader could not make sense of what your code returned "
-                          f"({type(error).__name__}: {error})")
+        return "failed", messages.unreadable_message(error)
 
 
 TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.grade.graded_tests.base",
@@ -369,8 +290,7 @@ def grade_submission(
     submission: Submission = find_submission(path)
     grading = report.Grading(version=grader_version(root))
     if not isolation_.isolated:
-        grading.notes.append(f"WARNING: {isolation_.describe()}; this grade is not to be "
-                             "trusted against a submission that attacks the grader")
+        grading.notes.append(messages.unisolated_note(isolation_.describe()))
     grading.problem = submission.problem
     if submission.problem:
         grading.notes.append(submission.problem)
@@ -420,10 +340,7 @@ def grade_submission(
                                                entry["visibility"], status, message))
     for child, run in sorted(ran, key=lambda pair: children.index(pair[0])):
         if run.output_bytes:
-            kept = run.output[:1500]
-            cut = " (only the start is kept)" if run.output_bytes > len(kept) else ""
-            text = (f"Your code printed {run.output_bytes} bytes while running "
-                    f"{child.name}{cut}:\n{kept}")
+            text = messages.printed_message(run.output, run.output_bytes, child.name)
             # What was printed during a hidden test may tell its inputs or results.
             (grading.code_output if child.public else grading.hidden_code_output).append(text)
     grading.seconds = time.monotonic() - start

@@ -47,6 +47,7 @@ from typing import Any
 from course.build.version import VERSION_FILE, grader_version
 from course.grade import report
 from course.grade.changes import unified_diff
+from course.grade.messages import NOT_IMPLEMENTED
 from course.sandbox.scratch import remove_tree, temporary_folder
 
 METADATA_FILE = "submission_metadata.yml"
@@ -61,9 +62,6 @@ MAX_MESSAGE_CHARS = 300  # of a failure message's first line, in tests.csv
 TABLE_MESSAGE_CHARS = 110  # in the printed table
 MAX_TABLE_ROWS = 15  # printed; tests.csv has them all
 TABLE_TESTS_NAMED = 4  # in a row's cell; more are counted
-# How grade.py's error_message begins for a TODO left as in the handout: counted apart, so the
-# commonest messages show what went wrong in the code that was written.
-NOT_IMPLEMENTED = "not implemented yet"
 MAX_LABEL_CHARS = 80
 TESTS_COLUMNS = ("test", "visibility", "points", "students", "failed", "not_implemented",
                  "skipped", "passed",
@@ -490,6 +488,8 @@ def tally_tests(results: dict[str, dict[str, Any]]) -> list[FailureTally]:
             row.points = max(row.points, float(test.get("max_score") or 0))
             if status == "failed":
                 row.failed += 1
+                # a TODO left as in the handout: counted apart, so the commonest messages show
+                # what went wrong in the code that was written
                 if message.startswith(NOT_IMPLEMENTED):
                     row.not_implemented += 1
                     row.unfinished_by.add(student)
@@ -603,7 +603,7 @@ def markdown_table(rows: list[FailureTally], students: int, without_tests: int =
                      f"failed or skipped: see {TESTS_CSV}.")
     unfinished = unfinished_parts(rows)
     if unfinished:
-        lines.append("\nLeft unfinished ('not implemented yet'): " + "; ".join(
+        lines.append(f"\nLeft unfinished ('{NOT_IMPLEMENTED}'): " + "; ".join(
             f"{part} by {_students(len(who))}" for part, who in unfinished.items()) + ".")
     return "\n".join(lines)
 

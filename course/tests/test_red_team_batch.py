@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from course.grade import grade, report
+from course.grade import grade, messages, report
 from course.sandbox import isolation, sandbox
 from course.sandbox.scratch import remove_tree
 from course.term import batch, similarity, term
@@ -139,7 +139,7 @@ def test_a_record_of_the_probe_with_too_many_values_is_rejected():
     tracemalloc.stop()
     assert peak < 16 * 1024 * 1024, peak
     assert run.started == ["p"] and run.record("p") is None
-    assert "more than 4,000,000 JSON values" in grade.missing_message("p", run)
+    assert "more than 4,000,000 JSON values" in messages.missing_message("p", run)
 
 
 def test_an_honest_record_is_kept_as_its_line_and_let_go_once_judged():
