@@ -229,6 +229,7 @@ def evaluate(test: GradedTest, runs: dict[str, ChildRun], root: Path = REPO) -> 
 
 
 TRUSTED_MODULES = ("numpy", "torch", "gymnasium", "course.grade.graded_tests.base",
+                   "course.grade.graded_tests.inputs",
                    "course.grade.graded_tests.owners", "course.grade.graded_tests.relabel",
                    "course.grade.graded_tests.episodes", "course.grade.graded_tests.training",
                    "course.grade.graded_tests.replay", "course.grade.graded_tests.values")

@@ -1,8 +1,9 @@
 """The graded tests, assembled into one suite: what each child process runs and how it is judged.
 
-The types they are made of live in ``base``; each module builds its own groups and tests
-(``relabel``: update_replay_buffer's strategies, ``episodes``: run_episode, ``training``: the
-whole loop), and ``owners`` makes one test the owner of each rule, so one slip costs points once.
+The types they are made of live in ``base``, the inputs every probe is given in ``inputs``;
+each module builds its own groups and tests (``relabel``: update_replay_buffer's strategies,
+``episodes``: run_episode, ``training``: the whole loop), and ``owners`` makes one test the owner
+of each rule, so one slip costs points once.
 Points and visibility come from ``course/points.json``; every test here must have an entry there
 and the other way round. Checks of the random strategies test ranges and coverage, never golden
 values, so any correct random source passes.

@@ -1,11 +1,11 @@
 """Graded tests of ``run_episode``: greedy actions, the stored transitions, when episodes end.
 
 The probe (``probe.probe_run_episode``) hands the student's function a recording env and a linear
-Q-network ``Q(x) = W x + b`` whose weights are chosen here, and logs one timeline of what happened:
-each ``env.reset``, each forward pass of the network (its input) and each ``env.step`` (the action
-and what the env answered). The checks replay that timeline: with W known, the greedy action of
-every step is computed here; with the env's answers known, so are the transitions, the return,
-the episode's length and whether it succeeded.
+Q-network ``Q(x) = W x + b`` whose weights come from ``inputs``, and logs one timeline of what
+happened: each ``env.reset``, each forward pass of the network (its input) and each ``env.step``
+(the action and what the env answered). The checks replay that timeline: with W known, the
+greedy action of every step is computed here; with the env's answers known, so are the
+transitions, the return, the episode's length and whether it succeeded.
 
 The scripted env moves the state by ``delta[action]``, so the states depend on the actions taken,
 and returns float64 observations unless asked otherwise (the transitions must still be float32).
@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe, probe_rng
+from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe
+from course.grade.graded_tests.inputs import bit_flip_probe, random_episode_probe, scripted_probe
 from course.grade.graded_tests.owners import Owner, owned_check, probes_read
 from course.grade.graded_tests.values import finite, integer, number, sequence, show, vector
 
@@ -65,69 +66,6 @@ PUBLIC_TWINS: dict[str, tuple[str, ...]] = {
     "run_episode.return_types":
         ("tests/test_run_episode.py::test_returns_a_list_a_float_and_a_python_bool",),
 }
-
-
-# --- inputs --------------------------------------------------------------------------------------
-
-def _float32_list(array: Any) -> list:
-    return np.asarray(array, dtype=np.float32).astype(np.float64).tolist()
-
-
-def script(rng: np.random.Generator, state_dim: int, num_actions: int, length: int, *,
-           terminate_at: int | None = None, truncate_at: int | None = None,
-           success_at: tuple[int, ...] = (), obs_dtype: str = "float64") -> dict[str, Any]:
-    """What the scripted env does at steps 1..length (1-based, as in "terminates at step 3")."""
-    steps = range(1, length + 1)
-    success = [step in success_at for step in steps]
-    rewards = [0.0 if hit else float(-rng.uniform(0.5, 2.0)) for hit in success]
-    return {
-        "start": _float32_list(rng.normal(size=state_dim)),
-        "goal": _float32_list(rng.normal(size=state_dim)),
-        "deltas": _float32_list(0.5 * rng.normal(size=(num_actions, state_dim))),
-        "rewards": _float32_list(rewards),
-        "success": success,
-        "terminated": [step == terminate_at for step in steps],
-        "truncated": [step == truncate_at for step in steps],
-        "obs_dtype": obs_dtype,
-    }
-
-
-def q_weights(rng: np.random.Generator, state_dim: int, num_actions: int) -> dict[str, Any]:
-    return {"weights": _float32_list(rng.normal(size=(num_actions, 2 * state_dim))),
-            "bias": _float32_list(0.1 * rng.normal(size=num_actions))}
-
-
-def scripted_probe(probe_id: str, state_dim: int, num_actions: int, steps_per_episode: int, *,
-                   calls: int = 1, rng: np.random.Generator | None = None,
-                   **script_options: Any) -> Probe:
-    """A scripted env and Q-weights drawn from ``rng`` (by default the probe's own generator)."""
-    rng = rng or probe_rng(probe_id)
-    length = steps_per_episode + 3  # room to see a loop that does not stop when it should
-    args = {"env": "scripted", "steps_per_episode": steps_per_episode, "calls": calls,
-            "script": script(rng, state_dim, num_actions, length, **script_options),
-            **q_weights(rng, state_dim, num_actions)}
-    return Probe(probe_id, "run_episode", args, seed=int(rng.integers(1000)))
-
-
-def bit_flip_probe(probe_id: str, num_bits: int) -> Probe:
-    rng = probe_rng(probe_id)
-    args = {"env": "bit_flip", "num_bits": num_bits, "env_seed": int(rng.integers(1000)),
-            "steps_per_episode": num_bits, **q_weights(rng, num_bits, num_bits)}
-    return Probe(probe_id, "run_episode", args, seed=int(rng.integers(1000)))
-
-
-def _random_probe(i: int) -> Probe:
-    """An episode of random dimensions and length that ends in one of the three ways."""
-    probe_id = f"episode/random_{i}"
-    rng = probe_rng(probe_id)
-    steps = int(rng.integers(1, 16))
-    end = int(rng.integers(1, steps + 1))
-    kind = rng.choice(["terminate_at", "truncate_at", "none"])
-    options: dict[str, Any] = {} if kind == "none" else {str(kind): end}
-    hits = tuple(int(s) for s in np.flatnonzero(rng.random(steps + 3) < 0.2) + 1)
-    return scripted_probe(probe_id, int(rng.integers(1, 9)), int(rng.integers(2, 8)), steps,
-                          success_at=hits, obs_dtype=str(rng.choice(["float64", "float32"])),
-                          rng=rng, **options)
 
 
 # --- reading the timeline -----------------------------------------------------------------------
@@ -442,7 +380,7 @@ def build() -> tuple[list[Group], list[GradedTest]]:
         "float32_env": scripted_probe("episode/float32_env", 3, 4, 4, obs_dtype="float32"),
     }
     bit_flip = [bit_flip_probe(f"episode/bit_flip_{bits}", bits) for bits in (8, 5, 12)]
-    randomised = [_random_probe(i) for i in range(NUM_RANDOM_EPISODES)]
+    randomised = [random_episode_probe(i) for i in range(NUM_RANDOM_EPISODES)]
     hidden = {
         "one_step": scripted_probe("episode/one_step", 3, 4, 1),
         "terminated_at_first": scripted_probe("episode/terminated_at_first", 2, 3, 10,

@@ -1,9 +1,9 @@
 """Graded tests of ``update_replay_buffer``: what each HER strategy adds to the replay buffer.
 
-Episodes are built here and handed to the student's function with a recording buffer (see
-``probe.probe_relabel``); every stored transition is matched back to its episode step by its state,
-action and next_state, and its goal to the step whose next_state it is. States are distinct and
-the original goal is none of them, so each match is unique.
+Episodes are built in ``inputs`` and handed to the student's function with a recording buffer
+(see ``probe.probe_relabel``); every stored transition is matched back to its episode step by
+its state, action and next_state, and its goal to the step whose next_state it is. States are
+distinct and the original goal is none of them, so each match is unique.
 
 What a correct solution does, for each transition t of an episode of T steps:
   * store it once as it happened (goal and reward unchanged);
@@ -33,6 +33,13 @@ from typing import Any
 import numpy as np
 
 from course.grade.graded_tests.base import CheckFailed, GradedTest, Group, Probe, Skipped, probe_rng
+from course.grade.graded_tests.inputs import (
+    bit_flip_episode,
+    distance_probe,
+    random_relabel_probe,
+    relabel_probe,
+    sawyer_episode,
+)
 from course.grade.graded_tests.owners import Owner, owned_check, probes_read
 from course.grade.graded_tests.values import finite, integer, number, vector
 
@@ -103,56 +110,6 @@ PUBLIC_TWINS: dict[str, tuple[str, ...]] = {
         "tests/test_update_replay_buffer.py::test_episode_experience_is_left_unchanged",
     ),
 }
-
-
-# --- episodes ------------------------------------------------------------------------------------
-
-def _float32_list(array: np.ndarray) -> list:
-    """Values exactly representable in float32, so the child's float32 arrays hold them exactly."""
-    return np.asarray(array, dtype=np.float32).astype(np.float64).tolist()
-
-
-def distance_episode(rng: np.random.Generator, num_steps: int, state_dim: int) -> dict[str, Any]:
-    """Random distinct states and a goal far from all of them."""
-    return {
-        "states": _float32_list(rng.normal(size=(num_steps + 1, state_dim))),
-        "actions": rng.integers(0, 6, size=num_steps).tolist(),
-        "rewards": _float32_list(-rng.uniform(0.5, 3.0, size=num_steps)),
-        "goal": _float32_list(rng.normal(size=state_dim) + 20.0),
-        "reward": "distance",
-    }
-
-
-def bit_flip_episode(rng: np.random.Generator, num_steps: int, num_bits: int) -> dict[str, Any]:
-    """An episode flipping distinct bits (so every state differs), with a goal never reached."""
-    flips = rng.permutation(num_bits)[:num_steps]
-    states = [rng.integers(0, 2, size=num_bits).astype(float)]
-    for bit in flips:
-        state = states[-1].copy()
-        state[bit] = 1.0 - state[bit]
-        states.append(state)
-    seen = {tuple(state) for state in states}
-    goal = rng.integers(0, 2, size=num_bits).astype(float)
-    while tuple(goal) in seen:
-        goal = rng.integers(0, 2, size=num_bits).astype(float)
-    return {"states": _float32_list(np.array(states)), "actions": flips.tolist(),
-            "rewards": [-1.0] * num_steps, "goal": _float32_list(goal), "reward": "bit_flip"}
-
-
-def sawyer_episode(rng: np.random.Generator, num_steps: int) -> dict[str, Any]:
-    """Hand positions in the Sawyer env's xy box and a goal in it."""
-    low, high = np.array([-0.2, 0.55]), np.array([0.2, 0.75])
-    states = rng.uniform(low, high, size=(num_steps + 1, 2))
-    goal = rng.uniform(low, high)
-    rewards = -np.linalg.norm(states[1:] - goal, axis=1)
-    return {"states": _float32_list(states), "actions": rng.integers(0, 4, size=num_steps).tolist(),
-            "rewards": _float32_list(rewards), "goal": _float32_list(goal), "reward": "sawyer"}
-
-
-def relabel_probe(probe_id: str, episode: dict[str, Any], her_type: str, num_relabeled: int, *,
-                  as_enum: bool = True, seed: int = 0) -> Probe:
-    args = {**episode, "her_type": her_type, "num_relabeled": num_relabeled, "as_enum": as_enum}
-    return Probe(probe_id, "relabel", args, seed)
 
 
 # --- reading what was stored ------------------------------------------------------------------
@@ -399,33 +356,18 @@ def make_check(probes: dict[str, Probe], aspects: tuple[str, ...],
 
 # --- the tests ----------------------------------------------------------------------------------
 
-def _distance_probe(probe_id: str, num_steps: int, state_dim: int, her_type: str,
-                    num_relabeled: int, **options: Any) -> Probe:
-    episode = distance_episode(probe_rng(probe_id), num_steps, state_dim)
-    return relabel_probe(probe_id, episode, her_type, num_relabeled, **options)
-
-
-def _random_probe(her_type: str, i: int) -> Probe:
-    """An episode of random length and dimension, with a random num_relabeled."""
-    probe_id = f"{her_type}/random_{i}"
-    rng = probe_rng(probe_id)
-    episode = distance_episode(rng, int(rng.integers(1, 13)), int(rng.integers(1, 8)))
-    return relabel_probe(probe_id, episode, her_type, int(rng.integers(1, 7)),
-                         as_enum=bool(i % 2), seed=10 + i)
-
-
 def _strategy(her_type: str) -> tuple[Group, list[GradedTest]]:
-    basic = _distance_probe(f"{her_type}/basic", 6, 3, her_type, 4, seed=1)
-    seven = _distance_probe(f"{her_type}/num_relabeled=7", 5, 3, her_type, 7, as_enum=False,
-                            seed=2)
-    one = _distance_probe(f"{her_type}/one_step", 1, 4, her_type, 3, seed=3)
-    randomised = [_random_probe(her_type, i) for i in range(NUM_RANDOM_EPISODES)]
+    basic = distance_probe(f"{her_type}/basic", 6, 3, her_type, 4, seed=1)
+    seven = distance_probe(f"{her_type}/num_relabeled=7", 5, 3, her_type, 7, as_enum=False,
+                           seed=2)
+    one = distance_probe(f"{her_type}/one_step", 1, 4, her_type, 3, seed=3)
+    randomised = [random_relabel_probe(her_type, i) for i in range(NUM_RANDOM_EPISODES)]
     probes = [basic, seven, one, *randomised]
     draws = {}
     if her_type != "final":
         draws = {
-            "public": _distance_probe(f"{her_type}/draws", 5, 2, her_type, 1000, seed=4),
-            "hidden": _distance_probe(f"{her_type}/many_draws", 8, 2, her_type, 1600, seed=5),
+            "public": distance_probe(f"{her_type}/draws", 5, 2, her_type, 1000, seed=4),
+            "hidden": distance_probe(f"{her_type}/many_draws", 8, 2, her_type, 1600, seed=5),
         }
         probes.extend(draws.values())
     envs = {
@@ -520,7 +462,7 @@ def build() -> tuple[list[Group], list[GradedTest]]:
         group, strategy_tests = _strategy(her_type)
         groups.append(group)
         tests.extend(strategy_tests)
-    plain = _distance_probe("no_hindsight/basic", 6, 3, "no_hindsight", 4)
+    plain = distance_probe("no_hindsight/basic", 6, 3, "no_hindsight", 4)
     groups.append(Group("relabel_no_hindsight", (plain,), TIME_LIMIT_S))
     tests.append(GradedTest("no_hindsight.unchanged", "no_hindsight stores each transition once, "
                             "as it happened (given code)", "relabel_no_hindsight", (plain.id,),
