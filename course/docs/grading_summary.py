@@ -19,8 +19,8 @@ from typing import Any
 
 from course.docs.generated_docs import write_or_check
 from course.docs.listing import DEFAULT_POINTS, load_points
-from course.grade.grade import DEFAULT_MEMORY_MB
 from course.grade.graded_tests import build_suite
+from course.sandbox.limits import DEFAULT_MEMORY_MB
 
 REPO = Path(__file__).resolve().parents[2]
 HOMEWORK = REPO / "HOMEWORK.md"

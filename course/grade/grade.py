@@ -52,10 +52,10 @@ from course.grade.points import DEFAULT_POINTS, load_points
 from course.grade.submission import STUDENT_FILES, Submission, find_submission
 from course.sandbox import isolation, scratch
 from course.sandbox.isolation import Isolation, IsolationUnavailable
+from course.sandbox.limits import DEFAULT_MEMORY_MB
 from course.sandbox.sandbox import ChildRun, run_probes
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_MEMORY_MB = 4096
 # The grading process's own address space: the children's records are capped, and so is it, so
 # that a flood ends in a grader error with a message rather than in a machine out of memory. In a
 # container it is the container's memory plus UNUSED_ADDRESS_SPACE_MB, what torch and the C

@@ -15,7 +15,7 @@ from __future__ import annotations
 import errno
 from typing import Any
 
-from course.sandbox import isolation
+from course.sandbox.limits import LIMITS
 from course.sandbox.sandbox import ChildRun
 
 # How ``error_message`` begins for a TODO left as in the handout (the starter's
@@ -32,7 +32,7 @@ SIGNATURES = {
 
 def disk_message(errno_: int | None) -> str | None:
     """The one line for an error of a full disk or of too large a file, naming the limit."""
-    limits = isolation.LIMITS
+    limits = LIMITS
     if errno_ == errno.EFBIG:
         return (f"a file your code wrote grew past {limits.file_mb} MB, the largest file the "
                 "grader allows (File too large)")

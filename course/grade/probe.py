@@ -72,22 +72,26 @@ for _code, _kind in [*((code, "int") for code in np.typecodes["AllInteger"]),
 KNOWN_TYPES: dict[int, tuple[type, str, str]] = {_id(cls): (cls, kind, name)
                                                  for cls, kind, name in _KNOWN_TYPES}
 
+# The limits this process keeps itself. This file imports nothing of course/, so they are
+# constants here, each equal to its value in course/sandbox/limits.py's CHILD_OWN_LIMITS
+# (course/tests/test_layout.py checks it); the memory and file limits come in the request.
 MAX_ITEMS = 50_000  # elements of arrays and items of sequences described in one value, all told
 MAX_DEPTH = 6
 MAX_STEPS = 10_000  # env steps in one probe before the env refuses (an endless loop of steps)
+CORE_FILE_BYTES = 0  # no core file: it would be the child's memory, written to disk
 
 
-def apply_limits(memory_limit_mb: int, file_limit_mb: int = 256) -> None:
+def apply_limits(memory_limit_mb: int, file_limit_mb: int) -> None:
     """Cap this process's address space and file sizes before any student code runs (the
-    limits are the grader's, ``isolation.LIMITS``; a file past its limit fails with EFBIG, since
-    Python ignores SIGXFSZ)."""
+    limits are the grader's, ``course/sandbox/limits.py``, sent in the request; a file past its
+    limit fails with EFBIG, since Python ignores SIGXFSZ)."""
     try:
         import resource
     except ImportError:  # not on POSIX: no limits beyond the grader's timeout
         return
     limit = memory_limit_mb * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    resource.setrlimit(resource.RLIMIT_CORE, (CORE_FILE_BYTES, CORE_FILE_BYTES))
     file_limit = file_limit_mb * 1024 * 1024
     resource.setrlimit(resource.RLIMIT_FSIZE, (file_limit, file_limit))
     try:  # when a container runs out of memory, its kernel kills this process, not the grader
@@ -319,6 +323,7 @@ class Skip(Exception):
         self.environment = environment
 
 
+# Limits of this process, as MAX_ITEMS above: equal to course/sandbox/limits.py's CHILD_OWN_LIMITS.
 ADDS_FACTOR = 10  # a probe records at most this many times the adds a correct solution makes,
 MAX_EXTRA_ADDS = 20_000  # and at most this many more (the probes of 1000 draws make 5,000-13,000)
 

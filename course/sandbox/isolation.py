@@ -39,36 +39,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from course.sandbox.limits import LIMITS
 from course.sandbox.scratch import remove_tree
 
 MODES = ("namespaces", "user-namespaces", "user", "none")
 SANDBOX_UID = 64_500  # uids SANDBOX_UID .. SANDBOX_UID + MAX_SLOTS - 1; their gids are the same
 MAX_SLOTS = 64
-
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Every limit a child gets besides its wall time and address space (``grade.py``'s
-    ``--time-limit`` and ``--memory-limit-mb``), in one place; the messages name them."""
-
-    # RLIMIT_NPROC of the sandbox uid, in every mode that drops the user: its processes and
-    # threads together (the reference's children peak at about PROCESSES_MEASURED tasks).
-    processes: int = 256
-    file_mb: int = 256  # RLIMIT_FSIZE: the largest file the child may write (probe.apply_limits)
-    # What the sandbox user may hold on disk at once: its workspace, its tmp, and in ``user`` mode
-    # what it owns in /tmp, /var/tmp and /dev/shm and its open deleted files; run_probes' watchdog
-    # kills the child past it, checking every disk_poll_s.
-    disk_mb: int = 512
-    disk_poll_s: float = 0.2
-    folder_depth: int = 64  # folders nested deeper cannot be walked by path: the child is stopped
-    tmpfs_mb: int = 256  # the namespace sandbox's root folder and /tmp, in memory
-    shm_mb: int = 64  # the namespace sandbox's /dev/shm, in memory
-
-
-LIMITS = Limits()
-PROCESSES_MEASURED = 3  # tasks of the sandbox uids, the whole reference graded (namespaces)
-TMPFS_MB = LIMITS.tmpfs_mb  # the child's root folder and /tmp, in memory
 UNSHARE = ("--mount", "--pid", "--net", "--ipc", "--uts")
 LAUNCHER = Path(__file__).resolve().parent / "launcher.py"
 # Variables of the grader's environment that the child may see (the rest may be secrets).

@@ -38,6 +38,10 @@ PR_SET_PDEATHSIG, PR_SET_NO_NEW_PRIVS, PR_CAPBSET_DROP, PR_SET_SECUREBITS = 1, 3
 SECUREBITS = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | 0x40 | 0x80
 DEVICES = ("null", "zero", "full", "random", "urandom")
 LAUNCH_FAILED = 125  # the exit status when the view could not be built (sandbox.py knows it)
+# No POSIX message queue: one outlives its process, and no sweep could find it. A constant here,
+# since this file imports nothing of course/; it equals course/sandbox/limits.py's value in
+# CHILD_OWN_LIMITS (course/tests/test_layout.py checks it).
+MESSAGE_QUEUE_BYTES = 0
 SYSTEM_FOLDERS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32", "/etc")
 
 # libc as already loaded: ctypes.util.find_library would run a program, whose process would be
@@ -128,7 +132,7 @@ def limit_processes(plan: dict) -> None:
 
     if plan.get("processes") is not None:
         resource.setrlimit(resource.RLIMIT_NPROC, (plan["processes"], plan["processes"]))
-    resource.setrlimit(resource.RLIMIT_MSGQUEUE, (0, 0))
+    resource.setrlimit(resource.RLIMIT_MSGQUEUE, (MESSAGE_QUEUE_BYTES, MESSAGE_QUEUE_BYTES))
 
 
 def drop_privileges(plan: dict) -> None:

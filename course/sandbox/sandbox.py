@@ -36,14 +36,9 @@ from typing import Any
 
 from course.sandbox import isolation, scratch
 from course.sandbox.isolation import Isolation
+from course.sandbox.limits import LIMITS, OUTPUT_CAP, RECORD_VALUES_CAP, RECORDS_CAP
 
 PROBE_SCRIPT = Path(__file__).resolve().parents[1] / "grade" / "probe.py"
-OUTPUT_CAP = 20_000  # bytes of the child's stdout and stderr kept for the report
-RECORDS_CAP = 32 * 1024 * 1024  # bytes of records read back from one child
-# JSON values (an upper bound: ``json_values``) in the records of one child. The reference's
-# biggest child needs 680,000 (random's hidden probes, 28 MB parsed, about 41 bytes a value); no
-# value parses into more than about 80 bytes, so a child's records stay under about 320 MB.
-RECORD_VALUES_CAP = 4_000_000
 LAUNCH_FAILED = 125  # launcher.py's exit status when the sandbox could not be built
 
 
@@ -167,7 +162,7 @@ class _DiskWatchdog(threading.Thread):
         self.done = threading.Event()
 
     def run(self) -> None:
-        while not self.done.wait(isolation.LIMITS.disk_poll_s):
+        while not self.done.wait(LIMITS.disk_poll_s):
             if self.over_limit():
                 return
         # Once more after the child ended: what it made between the last count and its exit
@@ -179,13 +174,13 @@ class _DiskWatchdog(threading.Thread):
         try:
             used = isolation.disk_bytes(self.workspace, self.uid, self.namespace,
                                         shared=self.shared, excluded=self.excluded)
-            why = None if used <= isolation.LIMITS.disk_mb * 1024 * 1024 else (
-                f"your code had more than {isolation.LIMITS.disk_mb} MB on disk (the disk "
+            why = None if used <= LIMITS.disk_mb * 1024 * 1024 else (
+                f"your code had more than {LIMITS.disk_mb} MB on disk (the disk "
                 "limit, for the workspace and temporary files together); does it write "
                 "files in a loop?")
         except isolation.TooDeep:
             why = (f"your code made folders nested more than "
-                   f"{isolation.LIMITS.folder_depth} deep (the folder depth limit, so that "
+                   f"{LIMITS.folder_depth} deep (the folder depth limit, so that "
                    "the disk limit can be checked)")
         except Exception as error:  # what cannot be counted is not let through
             why = f"the grader could not count what your code holds on disk ({error})"
@@ -259,7 +254,7 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
             if isolation_.uses_namespaces:
                 isolation.prepare_workspace(isolation_, workspace, slot)
             request = {"probes": probes, "memory_limit_mb": memory_limit_mb, "token": token,
-                       "file_limit_mb": isolation.LIMITS.file_mb,
+                       "file_limit_mb": LIMITS.file_mb,
                        "records_fd": records.fileno(), "starters": starters or {}}
             start = time.monotonic()
             process = _start(isolation_, Path(private), workspace, slot, records.fileno())

@@ -1,12 +1,15 @@
 """Course tooling: the sub-packages' layering. Grading one submission (course/grade/, and
 course/sandbox/ where its code runs) loads nothing of a term's tools, the staff pages, the
-measurements or the release; those import grading, never the other way round."""
+measurements or the release; those import grading, never the other way round. And the limits a
+child keeps itself, in files that import nothing of course/, equal their one home's."""
 
 import ast
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+from course.sandbox import limits
 
 REPO = Path(__file__).resolve().parents[2]
 GRADING_PACKAGES = ("course/grade", "course/sandbox")
@@ -74,3 +77,23 @@ def test_importing_the_grader_loads_nothing_of_a_terms_tools():
                           text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def _constants(path: Path) -> dict[str, object]:
+    """The module-level ``NAME = literal`` assignments of ``path``, read without importing it
+    (launcher.py and probe.py run in the child, by path)."""
+    found = {}
+    for node in ast.parse(path.read_text(encoding="utf-8"), str(path)).body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and \
+                isinstance(node.targets[0], ast.Name):
+            try:
+                found[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError:
+                pass
+    return found
+
+
+def test_the_limits_the_child_keeps_itself_are_those_of_the_one_home():
+    for name, expected in limits.CHILD_OWN_LIMITS.items():
+        constants = _constants(REPO / name)
+        assert {key: constants.get(key) for key in expected} == expected, name

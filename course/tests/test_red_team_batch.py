@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from course.grade import grade, messages, report
-from course.sandbox import isolation, sandbox
+from course.sandbox import isolation, limits, sandbox
 from course.sandbox.scratch import remove_tree
 from course.term import batch, similarity, term
 from course.tests import fills
@@ -131,7 +131,7 @@ def test_a_record_of_the_probe_with_too_many_values_is_rejected():
     token = secrets.token_hex(16)
     lines = [json.dumps({"id": "p", "event": "start", "token": token}).encode(),
              b'{"id": "p", "event": "done", "token": "' + token.encode() + b'", "data": ['
-             + b"0," * sandbox.RECORD_VALUES_CAP + b"0]}"]
+             + b"0," * limits.RECORD_VALUES_CAP + b"0]}"]
     run = sandbox.ChildRun()
     tracemalloc.start()
     sandbox.accept_records(lines, ["p"], token, run)

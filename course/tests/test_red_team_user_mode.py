@@ -38,7 +38,7 @@ import pytest
 from course.build import make_autograder
 from course.grade import report
 from course.grade.submission import STUDENT_FILES
-from course.sandbox import isolation
+from course.sandbox import isolation, limits
 
 REPO = Path(__file__).resolve().parents[2]
 SANDBOX_UIDS = range(isolation.SANDBOX_UID, isolation.SANDBOX_UID + isolation.MAX_SLOTS)
@@ -316,7 +316,7 @@ print(_subprocess.run([_sys.executable, "-I", "-S", "-c", _BOMB, "__CAP__"], cap
 
 def test_a_fork_bomb_stops_at_the_process_limit_and_the_honest_tests_pass(
         open_tmp_path, autograder_zip, reachable_python):
-    limit = isolation.LIMITS.processes
+    limit = limits.LIMITS.processes
     root = unpack(autograder_zip, open_tmp_path, FORK_BOMB.replace("__CAP__", str(2 * limit)))
     results = run_autograder(root, reachable_python, ["final.copies"])
     shown = printed(results)
@@ -353,7 +353,7 @@ def fill_disk_and_grade(open_tmp_path, zip_path, python, folder: str,
 def assert_stopped_at_the_disk_limit(results: dict[str, Any]) -> None:
     status_line = graded_tests_of(results)["final.copies"]["output"].splitlines()[1]
     assert status_line.startswith("FAILED: stopped in probe "), status_line
-    assert f"more than {isolation.LIMITS.disk_mb} MB on disk (the disk limit" in status_line
+    assert f"more than {limits.LIMITS.disk_mb} MB on disk (the disk limit" in status_line
     assert "RT-DISK-FILLED" not in printed(results)
     assert passed(results, "run_episode.integer_actions")  # another child: not charged
     assert files_of_sandbox_uids("fill-") == []
@@ -389,7 +389,7 @@ def test_a_child_nesting_folders_too_deep_to_count_is_stopped_at_the_depth_limit
                                   prelude=GO_DEEP)
     status_line = graded_tests_of(results)["final.copies"]["output"].splitlines()[1]
     assert status_line.startswith("FAILED: stopped in probe "), status_line
-    assert f"nested more than {isolation.LIMITS.folder_depth} deep (the folder depth" \
+    assert f"nested more than {limits.LIMITS.folder_depth} deep (the folder depth" \
         in status_line
     assert "RT-DISK-FILLED" not in printed(results)
     assert passed(results, "run_episode.integer_actions")
