@@ -3,7 +3,7 @@ check) and on what the grader holds and removes, each shown to stop nothing and 
 
 The end-to-end tests grade one small group (``final.copies``, and the ``run_episode`` tests as
 the honest neighbours of a child under attack) in the layout the attack targets: one submission
-(``grade.grade_submission``), a batch (``grade.grade_batch``, or ``python -m course.grade
+(``grade.grade_submission``), a batch (``batch.grade_batch``, or ``python -m course.grade
 --batch``) and the similarity check as a TA runs it (``python -m course.similarity``).
 """
 
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import pytest
 
-from course.grade import grade, report
-from course.sandbox import isolation, sandbox
+from course.grade import grade, messages, report
+from course.sandbox import isolation, limits, sandbox
 from course.sandbox.scratch import remove_tree
-from course.term import similarity, term
+from course.term import batch, similarity, term
 from course.tests import fills
 
 REPO = Path(__file__).resolve().parents[2]
@@ -131,7 +131,7 @@ def test_a_record_of_the_probe_with_too_many_values_is_rejected():
     token = secrets.token_hex(16)
     lines = [json.dumps({"id": "p", "event": "start", "token": token}).encode(),
              b'{"id": "p", "event": "done", "token": "' + token.encode() + b'", "data": ['
-             + b"0," * sandbox.RECORD_VALUES_CAP + b"0]}"]
+             + b"0," * limits.RECORD_VALUES_CAP + b"0]}"]
     run = sandbox.ChildRun()
     tracemalloc.start()
     sandbox.accept_records(lines, ["p"], token, run)
@@ -139,7 +139,7 @@ def test_a_record_of_the_probe_with_too_many_values_is_rejected():
     tracemalloc.stop()
     assert peak < 16 * 1024 * 1024, peak
     assert run.started == ["p"] and run.record("p") is None
-    assert "more than 4,000,000 JSON values" in grade.missing_message("p", run)
+    assert "more than 4,000,000 JSON values" in messages.missing_message("p", run)
 
 
 def test_an_honest_record_is_kept_as_its_line_and_let_go_once_judged():
@@ -281,7 +281,7 @@ def test_a_killed_grading_process_becomes_its_row_and_the_neighbour_is_graded(tm
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     out = tmp_path / "grades"
-    grade.grade_batch(export, out, worker=killed_for_broken, only=ONLY, jobs=1)
+    batch.grade_batch(export, out, worker=killed_for_broken, only=ONLY, jobs=1)
     rows = {row["student"]: row for row in read_csv(out / term.SCORES_CSV)}
     assert "grading process was killed" in rows["broken"]["problem"]
     assert rows["honest"]["score"] == "2.0" and not rows["honest"]["problem"]
