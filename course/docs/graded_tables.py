@@ -1,13 +1,17 @@
 """The tables made by grading (course/README.md's one-slip and nonsense tables), and the digest of
 the inputs each was graded on.
 
-Grading a table's submissions takes minutes, so the test suite does not regrade them on every
-run. Instead each table's block ends with a line that names the SHA-256 of every input its
-grading reads: the grader's files as the autograder zip holds them (the grading modules, the
-points file, the support files, ``requirements.txt``), the reference's ``trainer.py`` and
-``run_episode.py``, and the modules that define the table's submissions. A change to any of them
-makes the digest differ, and then the fast test of the table and ``course.release`` both refuse
-until the table's command grades its submissions again and writes the table with the new digest:
+Grading a table's submissions takes minutes, so the test suite does not regrade them on every run.
+Instead each table's block ends with a line that names the SHA-256 of every input its grading reads:
+the grader's files as the autograder zip holds them (the grading modules under ``course/``, the
+points file), the given modules that the student files and the grader import (their import closure,
+with ``assets/`` and ``requirements.txt``), the reference's ``trainer.py`` and ``run_episode.py``,
+and the modules that define the table's submissions. Files the grading never reads
+(``experiments.py``, ``expected_results.json``, the pages) are left out, so a TA's change of a band
+or a page needs no regrading. A change to any input makes the digest differ (of a Python file, its
+syntax tree: a new comment or hint does not), and then the fast test of the table and
+``course.release`` both refuse until the table's command grades its submissions again and writes the
+table with the new digest:
 
     python -m course.one_slip --write      # grade every row, write table and digest (minutes)
     python -m course.one_slip --check      # grade every row, exit 1 unless the README agrees
@@ -17,6 +21,7 @@ until the table's command grades its submissions again and writes the table with
 from __future__ import annotations
 
 import argparse
+import ast
 import hashlib
 import multiprocessing
 import re
@@ -55,15 +60,52 @@ class GradedTable:
     refusal: Callable[[Mapping[str, report.Grading]], str | None] = lambda gradings: None
 
 
+def _imported(source: bytes, filename: str) -> list[str]:
+    """The top-level names of every module ``source`` imports, at any depth of its code."""
+    names = []
+    for node in ast.walk(ast.parse(source, filename)):
+        if isinstance(node, ast.Import):
+            names.extend(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names.append(node.module.split(".")[0])
+    return names
+
+
+def given_modules(shipped: Mapping[str, bytes], root: Path = REPO) -> list[str]:
+    """The repository's top-level modules that the student files and the grader's files in
+    ``shipped`` (relative path -> content) import, at any depth (imports inside functions
+    count, so the probe's environments are found), as relative paths."""
+    pending = [Path(name).stem for name in STUDENT_FILES]
+    for name, data in shipped.items():
+        if name.startswith("course/") and name.endswith(".py"):
+            pending.extend(_imported(data, name))
+    found: set[str] = set()
+    while pending:
+        module = pending.pop()
+        path = root / f"{module}.py"
+        if module in found or not path.is_file():
+            continue
+        found.add(module)
+        pending.extend(_imported(path.read_bytes(), str(path)))
+    return sorted(f"{module}.py" for module in found)
+
+
 def inputs_digest(table: GradedTable, root: Path = REPO) -> str:
     """SHA-256 of everything grading ``table``'s submissions reads (see the module docstring)."""
-    files = {name: data for name, (data, _) in autograder_files(root).items()}
+    shipped = {name: data for name, (data, _) in autograder_files(root).items()}
+    files = {name: data for name, data in shipped.items()
+             if name.startswith(("course/", "assets/")) or name == "requirements.txt"}
+    files.update({name: shipped[name] for name in given_modules(shipped, root)
+                  if name in shipped})
     files.update({f"reference/{name}": (root / name).read_bytes() for name in STUDENT_FILES})
     files.update({f"rows/{name}": (root / name).read_bytes() for name in table.modules})
     hasher = hashlib.sha256()
     for name in sorted(files):
-        hasher.update(f"{name}\0{len(files[name])}\0".encode())
-        hasher.update(files[name])
+        data = files[name]
+        if name.endswith(".py"):  # its syntax tree: a comment (a hint) or a blank line changes
+            data = ast.dump(ast.parse(data, name)).encode()  # no verdict, so it needs no regrade
+        hasher.update(f"{name}\0{len(data)}\0".encode())
+        hasher.update(data)
     return hasher.hexdigest()
 
 
@@ -92,6 +134,8 @@ def staleness(table: GradedTable, root: Path = REPO) -> str | None:
     """Why course/README.md's block of ``table`` was not graded on the current inputs, or None."""
     try:
         block = readme_block(table, (root / "course" / "README.md").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return f"course/README.md, which holds the {table.block} table, is missing"
     except ValueError as problem:
         return f"course/README.md {problem}"
     stored = stored_digest(block)

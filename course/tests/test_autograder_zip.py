@@ -16,9 +16,15 @@ from course.grade.submission import STUDENT_FILES
 pytestmark = pytest.mark.slow  # grades submissions end to end
 
 REPO = Path(__file__).resolve().parents[2]
+# The staff's commands (course/<command>.py) and the modules they run.
 STAFF_SCRIPTS = ("release.py", "make_handout.py", "make_autograder.py", "check_autograder.py",
                  "measure_grading.py", "gradescope_limits.py", "grading_summary.py",
-                 "similarity.py")
+                 "similarity.py", "one_slip.py", "nonsense.py", "build/release.py",
+                 "build/make_handout.py", "build/make_autograder.py", "build/check_autograder.py",
+                 "measure/measure_grading.py", "measure/gradescope_limits.py",
+                 "measure/gradescope_replica.py", "docs/grading_summary.py",
+                 "docs/one_slip.py", "docs/nonsense.py", "docs/graded_tables.py",
+                 "term/similarity.py")
 
 # Stands in for the venv's python in run_autograder: records every file the grader opens and
 # every file it hands to a child, then runs ``-m MODULE`` as python would, without the staff-only
@@ -74,7 +80,18 @@ def test_staff_scripts_and_pages_stay_out_of_the_zip(tmp_path):
                 if name.endswith((".md", ".txt")) or name.startswith("course/tests/")}
 
 
+def audited_run(python: Path, log: Path, *args: str, cwd: Path) -> set[str]:
+    """Run ``python -m course.grade ARGS`` from the unpacked zip; the files it opened."""
+    done = subprocess.run([str(python), "-m", "course.grade", *args], cwd=cwd,
+                          env=dict(os.environ, AUDIT_LOG=str(log)), capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    return set(log.read_text().splitlines())
+
+
 def test_grading_from_the_zip_reads_exactly_its_course_files(tmp_path):
+    # What the zip's grader runs: run_autograder's grading, and the two commands a TA runs with
+    # a release (the table of tests, and a batch, as --release runs the release's own grader).
     root, names = unpacked(tmp_path)
     (tmp_path / "audited.py").write_text(AUDITED_PYTHON)
     python = tmp_path / "python"
@@ -91,8 +108,17 @@ def test_grading_from_the_zip_reads_exactly_its_course_files(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     results = json.loads((root / "results" / "results.json").read_text())
     assert report.total_score(results) > 0, results["output"]  # it graded, from the zip alone
+    opened = set(log.read_text().splitlines())
+    opened |= audited_run(python, tmp_path / "list.txt", "--list", cwd=root / "source")
+    export = tmp_path / "export"
+    (export / "ada").mkdir(parents=True)
+    for name in STUDENT_FILES:
+        (export / "ada" / name).write_text((REPO / name).read_text())
+    opened |= audited_run(python, tmp_path / "batch.txt", "--batch", str(export), "--out",
+                          str(tmp_path / "grades"), "--only", "final.copies", "--jobs", "1",
+                          cwd=root / "source")
     course = os.path.realpath(root / "source" / "course") + os.sep
-    used = {path[len(course):] for path in log.read_text().splitlines() if path.startswith(course)}
+    used = {path[len(course):] for path in opened if path.startswith(course)}
     shipped = {name.removeprefix("course/") for name in names if name.startswith("course/")}
     assert used == shipped
 

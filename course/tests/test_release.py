@@ -10,6 +10,7 @@ import pytest
 from course.build import release
 from course.build.markers import find_regions
 from course.build.project_files import project_files
+from course.docs import nonsense, one_slip
 from course.docs.generated_docs import markers
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
@@ -26,7 +27,9 @@ def git(root: Path, *args: str) -> None:
 def repository(tmp_path):
     """A committed copy of the assignment's files in a git repository of its own."""
     root = tmp_path / "repo"
-    for name in [*project_files(REPO), ".gitignore"]:
+    # and the pages and rows of the graded tables, whose digest a release checks
+    tables = {*one_slip.TABLE.modules, *nonsense.TABLE.modules, "course/README.md"}
+    for name in [*project_files(REPO), ".gitignore", *sorted(tables)]:
         (root / name).parent.mkdir(parents=True, exist_ok=True)
         (root / name).write_bytes((REPO / name).read_bytes())
     git(root, "init", "-q")
