@@ -182,9 +182,14 @@ def test_interrupted_run_keeps_the_logs_and_saves_the_model(tmp_path, stop_signa
     )
     run_dir = tmp_path / "bit_flip_6bits_final_seed42"
     deadline = time.monotonic() + 60
-    while not (run_dir / "config.json").exists() and time.monotonic() < deadline:
+    while not (run_dir / "config.json").exists() and process.poll() is None \
+            and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(2.0)  # let a few epochs run
+    if process.poll() is not None:  # it stopped by itself: say why at once, not after a minute
+        _, stderr = process.communicate()
+        pytest.fail(f"main.py exited ({process.returncode}) before it was interrupted:\n"
+                    f"{stderr[-2000:]}")
     process.send_signal(stop_signal)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
