@@ -111,6 +111,7 @@ def summary_entry(results):
     return next(test for test in results["tests"] if test["name"] == report.SUMMARY_NAME)
 
 
+@pytest.mark.slow  # grades submissions
 def test_reference_gets_full_marks_in_gradescope_format(graded):
     results, _ = graded
     assert report.total_score(results) == total_points()
@@ -125,6 +126,7 @@ def test_reference_gets_full_marks_in_gradescope_format(graded):
     assert f"Hidden tests: {hidden} of {hidden} passed." in summary_entry(results)["output"]
 
 
+@pytest.mark.slow  # grades submissions
 def test_results_show_the_diff_against_the_starter_once_published(graded):
     results, _ = graded
     published = summary_entry(results)
@@ -141,6 +143,7 @@ def test_results_show_the_diff_against_the_starter_once_published(graded):
         assert f"+{max(solution, key=len)}" in published["output"]
 
 
+@pytest.mark.slow  # grades submissions
 def test_nothing_visible_before_publication_tells_a_hidden_result_or_the_total(graded):
     results, _ = graded
     assert "score" not in results  # Gradescope adds up the tests' scores itself
@@ -154,6 +157,7 @@ def test_nothing_visible_before_publication_tells_a_hidden_result_or_the_total(g
         assert test["name"] not in visible
 
 
+@pytest.mark.slow  # grades submissions
 def test_starter_scores_nothing_on_any_todo_test(graded):
     _, starter = graded
     assert starter.score == 0
@@ -210,6 +214,7 @@ def test_a_zip_beside_the_student_files_is_ignored(tmp_path):
     assert find_submission(folder).files == {"trainer.py": b"loose"}
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_folder_of_submissions_gives_one_result_each_and_a_csv(tmp_path):
     folder = tmp_path / "submissions"
     write_submission(folder / "alice", reference_files())
@@ -241,6 +246,7 @@ def test_a_grader_failure_still_writes_a_visible_results_json(tmp_path):
     assert "autograder itself failed" in results["output"] and "no points for" in results["output"]
 
 
+@pytest.mark.slow  # grades submissions
 def test_autograder_zip_grades_on_its_own(tmp_path):
     zip_path = make_autograder.build(tmp_path / "autograder.zip")
     root = tmp_path / "autograder"

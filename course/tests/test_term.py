@@ -75,6 +75,7 @@ def graded_export(tmp_path_factory):
     return export, out
 
 
+@pytest.mark.slow  # grades submissions
 def test_metadata_names_reach_scores_csv(graded_export):
     _, out = graded_export
     rows = {row["submission"]: row for row in scores(out)}
@@ -221,6 +222,7 @@ def test_tests_csv_is_rebuilt_from_results_without_grading(term_results, capsys)
     assert report.SUMMARY_NAME not in {row["test"] for row in rows}
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_batch_writes_the_files_and_diffs_for_a_similarity_check(graded_export):
     _, out = graded_export
     diffs = out / term.DIFFS
@@ -236,6 +238,7 @@ def test_a_batch_writes_the_files_and_diffs_for_a_similarity_check(graded_export
     assert (group / "trainer.py.diff").read_text() == ""  # the starter itself: nothing changed
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_regrade_of_one_student_changes_only_that_row(graded_export, tmp_path):
     export = shutil.copytree(graded_export[0], tmp_path / "export")
     out = shutil.copytree(graded_export[1], tmp_path / "grades")
@@ -256,6 +259,7 @@ def test_a_regrade_of_one_student_changes_only_that_row(graded_export, tmp_path)
     assert (out / term.DIFFS / "Ada_Lovelace" / "trainer.py.diff").read_text() == ""
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_regrade_that_names_no_submission_is_an_error(graded_export, tmp_path, capsys):
     export, _ = graded_export
     assert grade.main([str(export), "--batch", "--out", str(tmp_path / "out"),
@@ -290,6 +294,7 @@ def test_results_json_carries_the_version_json_of_the_graders_root(tmp_path, mon
     assert "3f2a9c1d0b" not in results["output"]  # the always-visible part is unchanged
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_root_without_version_json_is_unreleased_at_its_commit(graded_export, tmp_path):
     assert version.grader_version(REPO) == {"version": f"unreleased-{short_commit()}"}
     assert {row["version"] for row in scores(graded_export[1])} == {f"unreleased-{short_commit()}"}
@@ -310,6 +315,7 @@ def students(out: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(source))
 
 
+@pytest.mark.slow  # grades submissions
 def test_each_member_of_a_group_gets_the_groups_score(graded_export):
     _, out = graded_export
     rows = {row["email"] or row["student"]: row for row in students(out)}
@@ -347,6 +353,7 @@ def restamp(out: Path, label: str, submissions: set[str] | None = None) -> None:
     report.write_scores_csv(rows, out / term.SCORES_CSV)
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_regrade_that_would_mix_versions_is_refused_before_grading(graded_export, tmp_path,
                                                                        capsys):
     export, graded = graded_export
@@ -365,6 +372,7 @@ def test_a_regrade_that_would_mix_versions_is_refused_before_grading(graded_expo
     assert results.stat().st_mtime_ns == graded_at  # nothing was graded
 
 
+@pytest.mark.slow  # grades submissions
 def test_allow_mixed_versions_writes_them_and_names_the_rows_that_differ(graded_export, tmp_path,
                                                                           capsys):
     export, graded = graded_export
@@ -382,6 +390,7 @@ def test_allow_mixed_versions_writes_them_and_names_the_rows_that_differ(graded_
             "in 2 rows (Charles_Babbage+Grace_Hopper, submission_103)") in error
 
 
+@pytest.mark.slow  # grades submissions
 def test_rebuilding_the_table_reports_mixed_versions(graded_export, tmp_path, capsys):
     out = shutil.copytree(graded_export[1], tmp_path / "grades")
     restamp(out, "old-release", {"submission_103"})
@@ -406,6 +415,7 @@ def release_zip(folder: Path, stamp: dict | None = STAMP) -> Path:
     return make_autograder.build(folder / "autograder.zip", extra=extra)
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_batch_with_a_release_gives_every_row_the_releases_version(tmp_path, capsys):
     export = tmp_path / "export"  # the group alone: one grading is enough here
     write_submission(export / "submission_102", starter_files())
@@ -421,6 +431,7 @@ def test_a_batch_with_a_release_gives_every_row_the_releases_version(tmp_path, c
         f"every row of scores.csv (1) carries release {STAMP['version']}")
 
 
+@pytest.mark.slow  # grades submissions
 def test_a_regrade_with_a_release_beside_other_versions_is_refused(graded_export, tmp_path,
                                                                     capfd):
     export, graded = graded_export
@@ -433,6 +444,7 @@ def test_a_regrade_with_a_release_beside_other_versions_is_refused(graded_export
     assert {row["version"] for row in scores(out)} == {f"unreleased-{short_commit()}"}
 
 
+@pytest.mark.slow  # grades submissions
 def test_an_autograder_without_version_json_is_refused_as_a_release(graded_export, tmp_path,
                                                                     capsys):
     export, _ = graded_export
