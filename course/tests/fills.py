@@ -9,6 +9,8 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from course.docs import one_slip
+from course.grade import grade, report
+from course.grade.graded_tests import build_suite
 
 REPO = Path(__file__).resolve().parents[2]
 # The regions, by their TODO line.
@@ -29,3 +31,14 @@ def write(folder: Path, files: Mapping[str, str]) -> Path:
     for name, text in files.items():
         (folder / name).write_text(text, encoding="utf-8")
     return folder
+
+
+def grade_slip_in_group(folder: Path, fill_name: str, test: str) -> report.Grading:
+    """The one-slip fill ``fill_name`` (of course/docs/one_slip.py) written to ``folder`` and
+    graded on every test of the group that holds ``test`` only (one child per part, no
+    training unless ``test`` is the training test's)."""
+    groups = {graded.name: graded.group for graded in build_suite()[1]}
+    fill = one_slip.FILLS[fill_name]
+    written = write(folder, submission({fill.todo: fill.code}))
+    in_group = [name for name, group in groups.items() if group == groups[test]]
+    return grade.grade_submission(written, only=in_group, jobs=1)

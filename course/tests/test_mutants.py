@@ -11,9 +11,6 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from course.docs import one_slip
-from course.grade import grade
-from course.grade.graded_tests import build_suite
 from course.tests import fills
 
 pytestmark = pytest.mark.slow  # grades submissions end to end
@@ -43,15 +40,10 @@ MUTANTS = {
 
 @pytest.fixture(scope="module")
 def graded(tmp_path_factory):
-    groups = {test.name: test.group for test in build_suite()[1]}
     folder = tmp_path_factory.mktemp("mutants")
 
     def grade_mutant(name):
-        fill_name, failing = MUTANTS[name]
-        fill = one_slip.FILLS[fill_name]
-        submission = fills.write(folder / name, fills.submission({fill.todo: fill.code}))
-        group_tests = [test for test, group in groups.items() if group == groups[failing]]
-        return grade.grade_submission(submission, only=group_tests, jobs=1)
+        return fills.grade_slip_in_group(folder / name, *MUTANTS[name])
 
     with ThreadPoolExecutor(2) as pool:
         return dict(zip(MUTANTS, pool.map(grade_mutant, MUTANTS), strict=True))

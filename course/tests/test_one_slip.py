@@ -20,8 +20,6 @@ from pathlib import Path
 import pytest
 
 from course.docs import graded_tables, one_slip
-from course.grade import grade
-from course.grade.graded_tests import build_suite
 from course.tests import fills
 
 REPO = Path(__file__).resolve().parents[2]
@@ -81,15 +79,10 @@ def test_one_slip_loses_only_the_test_of_its_instruction_training_included(name)
 @pytest.fixture(scope="module")
 def graded_in_their_groups(tmp_path_factory):
     """Each slip graded on the group of the test it must fail (the table has the rest)."""
-    groups = {test.name: test.group for test in build_suite()[1]}
     folder = tmp_path_factory.mktemp("slips")
 
     def grade_slip(name):
-        fill = one_slip.FILLS[name]
-        submission = fills.write(folder / name, fills.submission({fill.todo: fill.code}))
-        failing = SLIPS[name][0]
-        group_tests = [test for test, group in groups.items() if group == groups[failing]]
-        return grade.grade_submission(submission, only=group_tests, jobs=1)
+        return fills.grade_slip_in_group(folder / name, name, SLIPS[name][0])
 
     with ThreadPoolExecutor(2) as pool:
         return dict(zip(SLIPS, pool.map(grade_slip, SLIPS), strict=True))
