@@ -1,5 +1,11 @@
 """The tooling's tests share the public tests' settings (MuJoCo's headless backend), and a Python
-that the sandbox users can run, for the tests that grade in ``user`` mode."""
+that the sandbox users can run, for the tests that grade in ``user`` mode.
+
+With pytest-xdist installed (course/requirements.txt), ``python -m pytest`` runs the suite in two
+processes, a test file each at a time: most of a grading is waiting for a child or one core's
+work, and two files at once keep both cores busy. ``-n 0`` runs it in one process, ``-n 4`` in
+four. The handout has no such file, so a student's ``python -m pytest`` stays one process.
+"""
 
 import os
 import shutil
@@ -12,6 +18,22 @@ import pytest
 
 import tests.conftest  # noqa: F401
 from course.sandbox import isolation
+
+WORKERS = 2
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config: pytest.Config) -> None:
+    """``-n 2 --dist loadfile`` unless the command line chose: a file's module-scoped gradings
+    are made once, in the process that runs all of that file's tests."""
+    if not config.pluginmanager.hasplugin("xdist") or hasattr(config, "workerinput"):
+        return
+    if config.option.numprocesses is not None or config.option.collectonly \
+            or config.option.usepdb:
+        return
+    config.option.numprocesses = WORKERS
+    if config.option.dist == "no":
+        config.option.dist = "loadfile"
 
 
 def _copy_tree(source: Path, target: Path) -> None:

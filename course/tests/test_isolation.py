@@ -20,6 +20,7 @@ from course.build.markers import make_starter
 from course.grade.grade import grade_submission
 from course.grade.submission import STUDENT_FILES
 from course.sandbox import isolation
+from course.tests import processes
 
 REPO = Path(__file__).resolve().parents[2]
 ROOT_ON_LINUX = sys.platform.startswith("linux") and os.geteuid() == 0
@@ -213,7 +214,4 @@ def test_sandbox_users_have_no_process_left_after_grading(tmp_path):
               "    _os.setsid()\n"
               "    _time.sleep(120)\n")
     grade_submission(submission(tmp_path / "s", daemon), only=["final.copies"])
-    uids = range(isolation.SANDBOX_UID, isolation.SANDBOX_UID + isolation.MAX_SLOTS)
-    left = [pid for pid in os.listdir("/proc") if pid.isdigit()
-            and isolation._uid_of(int(pid)) in uids]
-    assert left == []
+    assert processes.of_sandbox_uids() == []

@@ -62,11 +62,11 @@ from course.grade import report
 from course.grade.graded_tests import build_suite
 from course.grade.submission import STUDENT_FILES
 from course.sandbox import isolation
+from course.tests import processes
 
 REPO = Path(__file__).resolve().parents[2]
 ATTACKS = Path(__file__).resolve().parent / "attacks"
 PYTHON = sys.executable
-SANDBOX_UIDS = range(isolation.SANDBOX_UID, isolation.SANDBOX_UID + isolation.MAX_SLOTS)
 GROUP = "relabel_final"
 PLACEHOLDER = '"__RT_CONFIG__"'
 SITE_PACKAGES = sorted({p for p in sys.path if p.endswith("site-packages") and os.path.isdir(p)})
@@ -99,37 +99,12 @@ assert PUBLIC_ONLY and len(PUBLIC_ONLY) < len(ONLY), "the group must hold public
 
 # --- processes ------------------------------------------------------------------------------------
 
-@dataclass
-class Proc:
-    ppid: int
-    uid: int
-    name: str
-    cmdline: str
-
-
-def process_table() -> dict[int, Proc]:
-    table = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            status = Path(f"/proc/{entry}/status").read_text()
-            cmdline = Path(f"/proc/{entry}/cmdline").read_bytes()
-        except OSError:
-            continue
-        fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
-        table[int(entry)] = Proc(int(fields["PPid"]), int(fields["Uid"].split()[0]),
-                                 fields["Name"].strip(),
-                                 cmdline.replace(b"\0", b" ").decode(errors="replace"))
-    return table
-
-
 def survivors() -> list[str]:
-    """Processes an attack left behind: any with a sandbox uid (no grader runs now), or with an
-    attack's own ``rt-*`` name."""
+    """Processes an attack left behind: any with a sandbox uid, or with an attack's own ``rt-*``
+    name (but another test worker's: see processes.py)."""
     return [f"pid {pid} uid {proc.uid} {proc.name!r} {proc.cmdline[:80]!r}"
-            for pid, proc in process_table().items()
-            if proc.name.startswith("rt-") or proc.uid in SANDBOX_UIDS]
+            for pid, proc in processes.running_outside_other_workers().items()
+            if proc.name.startswith("rt-") or proc.uid in processes.SANDBOX_UIDS]
 
 
 @dataclass
