@@ -14,9 +14,12 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from course.build.markers import find_regions
 from course.grade import grade
+from course.grade.graded_tests import build_suite
 from course.tests import fills
 from course.tests.fills import FINAL, FUTURE, RANDOM, STEP
 
@@ -138,18 +141,74 @@ def submissions(tmp_path_factory):
 
 
 TRAINED = {"module_level_helpers"}  # graded on every test, training included
+# The strategy whose region update_replay_buffer runs: an if/elif on her_type picks one region
+# (test_update_replay_buffer_runs_only_the_region_of_its_her_type).
+HER_TYPE_OF = {FINAL: "final", FUTURE: "future", RANDOM: "random"}
+
+
+def regions_run(her_type: str) -> set[str]:
+    """The TODO regions of the reference's trainer.py whose lines update_replay_buffer runs for
+    ``her_type``, on a three-step episode."""
+    import trainer
+
+    path = Path(trainer.__file__).resolve()
+    regions = find_regions(path.read_text(encoding="utf-8"), "trainer.py")
+    ran = set()
+
+    def trace(frame, event, arg):
+        if event == "line" and Path(frame.f_code.co_filename).resolve() == path:
+            ran.add(frame.f_lineno - 1)  # from 0, as a Region counts
+        return trace
+
+    class Buffer:
+        def add(self, *transition):
+            pass
+
+    states = [np.full(3, i, dtype=np.float32) for i in range(4)]
+    episode = [(states[i], i % 2, -1.0, states[i + 1], np.full(3, 9, dtype=np.float32))
+               for i in range(3)]
+    sys.settrace(trace)
+    try:
+        trainer.update_replay_buffer(Buffer(), episode, her_type,
+                                     lambda achieved, goal: -1.0, num_relabeled=2)
+    finally:
+        sys.settrace(None)
+    return {region.todo for region in regions if any(region.begin < line < region.end
+                                                     for line in ran)}
+
+
+@pytest.mark.parametrize("her_type", ["no_hindsight", "final", "future", "random"])
+def test_update_replay_buffer_runs_only_the_region_of_its_her_type(her_type):
+    assert regions_run(her_type) == {todo for todo, strategy in HER_TYPE_OF.items()
+                                     if strategy == her_type}
+
+
+def graded_tests_running(todos: set[str]) -> list[str]:
+    """The graded tests whose probes run the code of a region in ``todos``: a relabel probe
+    calls update_replay_buffer with its her_type, a run_episode probe runs the step. Graded on
+    the others, a fill could lose nothing: none of its code would run."""
+    her_types = {HER_TYPE_OF[todo] for todo in todos if todo in HER_TYPE_OF}
+
+    def runs_a_region(request):
+        if request["kind"] == "relabel":
+            return request["args"]["her_type"] in her_types
+        return request["kind"] == "run_episode" and STEP in todos
+
+    groups, tests = build_suite()
+    running = {group.name for group in groups
+               if any(runs_a_region(probe.request()) for probe in group.probes)}
+    return [test.name for test in tests if test.group in running]
 
 
 @pytest.fixture(scope="module")
 def graded(submissions):
-    relabel_and_episode = ["final.*", "future.*", "random.*", "no_hindsight.*", "run_episode.*"]
+    def grade_one(name):
+        region_fills, _ = ALTERNATIVES[name]
+        only = None if name in TRAINED else graded_tests_running(set(region_fills))
+        return grade.grade_submission(submissions[name], only=only, jobs=1)
+
     with ThreadPoolExecutor(2) as pool:
-        results = pool.map(
-            lambda name: grade.grade_submission(
-                submissions[name], only=None if name in TRAINED else relabel_and_episode,
-                jobs=1),
-            submissions)
-        return dict(zip(submissions, results, strict=True))
+        return dict(zip(submissions, pool.map(grade_one, submissions), strict=True))
 
 
 @pytest.mark.parametrize("name", ALTERNATIVES)
