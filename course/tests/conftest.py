@@ -2,8 +2,8 @@
 that the sandbox users can run, for the tests that grade in ``user`` mode.
 
 With pytest-xdist installed (course/requirements.txt), ``python -m pytest`` runs the suite in two
-processes, a test file each at a time: most of a grading is waiting for a child or one core's
-work, and two files at once keep both cores busy. ``-n 0`` runs it in one process, ``-n 4`` in
+processes, a test file each at a time: in one process a grading mostly keeps one core busy,
+and a second file at once keeps the other busy too. ``-n 0`` runs it in one process, ``-n 4`` in
 four. The handout has no such file, so a student's ``python -m pytest`` stays one process.
 """
 

@@ -39,9 +39,9 @@ from course.build import make_autograder
 from course.grade import report
 from course.grade.submission import STUDENT_FILES
 from course.sandbox import isolation, limits
+from course.tests.processes import SANDBOX_UIDS
 
 REPO = Path(__file__).resolve().parents[2]
-SANDBOX_UIDS = range(isolation.SANDBOX_UID, isolation.SANDBOX_UID + isolation.MAX_SLOTS)
 ROOT_ON_LINUX = sys.platform.startswith("linux") and hasattr(os, "geteuid") \
     and os.geteuid() == 0
 pytestmark = [pytest.mark.skipif(not ROOT_ON_LINUX or not isolation.available("user"),
