@@ -72,6 +72,11 @@ class TrainConfig:
                                parse=integer_at_least(1))
     gamma: float = setting(0.98, "discount; TD targets are clipped to [-1/(1-gamma), 0]",
                            parse=float_in(0, 1, low_inclusive=False, high_inclusive=True))
+    advantage_learning: float = setting(
+        0.0, "advantage learning's alpha: each TD target is lowered by alpha times how far "
+             "below the best action the target network values the action taken, which widens "
+             "the gap between the best action and the rest (0: plain DQN)",
+        parse=float_in(0, 1, low_inclusive=True, high_inclusive=False))
     lr: float = setting(1e-3, "Adam learning rate",
                         parse=float_in(0, float("inf"), low_inclusive=False,
                                        high_inclusive=False))

@@ -159,6 +159,31 @@ def td_targets(
         return (rewards + gamma * next_q).clamp(lowest_return, 0.0)
 
 
+def advantage_learning_targets(
+    target_net: nn.Module,
+    observations: torch.Tensor,
+    actions: torch.Tensor,
+    targets: torch.Tensor,
+    alpha: float,
+) -> torch.Tensor:
+    """Advantage learning (Baird, 1999; Bellemare et al., 2016): ``targets`` lowered by ``alpha``
+    times ``max_b Q_target(s, b) - Q_target(s, a)``, how far below the best action the target
+    network values the action taken.
+
+    The best action's target is unchanged and every other action's is pushed down, so where DQN
+    would settle with a gap ``g`` between the best action and the next, this settles with about
+    ``g / (1 - alpha)``. That matters where the gap is tiny next to the noise of the updates (bit
+    flipping with hundreds of bits), since the greedy action is decided by the gap's sign alone.
+    It is applied to ``td_targets``' clipped targets, so a target may end below their range.
+    Shapes: observations ``(B, obs_dim)``, actions ``(B,)`` int64, targets ``(B,)``.
+    """
+    with torch.no_grad():
+        q_values = target_net(observations)
+        best = q_values.max(dim=1).values
+        taken = q_values.gather(1, actions.unsqueeze(1)).squeeze(1)
+        return targets - alpha * (best - taken)
+
+
 def optimize_q_network(
     q_net: nn.Module,
     target_net: nn.Module,
@@ -168,12 +193,14 @@ def optimize_q_network(
     batch_size: int,
     gamma: float,
     device: torch.device,
+    advantage_learning: float = 0.0,
 ) -> float:
     """Take ``opt_steps`` gradient steps on the mean squared TD error; return the mean loss.
 
     The target network does not change during these steps, so the minibatches of all of them are
     sampled together and their TD targets computed in one forward pass: the same updates as
-    sampling one minibatch per step, with far less per-call overhead.
+    sampling one minibatch per step, with far less per-call overhead. ``advantage_learning``
+    above 0 changes the targets as ``advantage_learning_targets`` says.
     """
     if opt_steps == 0:
         return float("nan")
@@ -182,6 +209,9 @@ def optimize_q_network(
         torch.from_numpy(array).to(device) for array in batch
     )
     targets = td_targets(target_net, rewards, next_observations, gamma)
+    if advantage_learning > 0:
+        targets = advantage_learning_targets(target_net, observations, actions, targets,
+                                             advantage_learning)
     losses = []
     for step in range(opt_steps):
         rows = slice(step * batch_size, (step + 1) * batch_size)
@@ -261,8 +291,9 @@ def train(
         run_dir: folder for the TensorBoard events, ``config.json`` and ``q_network.pt``.
         config: the run's settings (``config.TrainConfig``; ``main.py``'s flags). ``train``
             reads ``her_type``, ``num_epochs``, ``num_episodes``, ``num_relabeled``,
-            ``opt_steps``, ``batch_size``, ``buffer_size``, ``gamma``, ``lr``, ``hidden_dim``,
-            ``q_network``, ``epsilon``, ``device``, ``random_seed`` and ``log_interval``.
+            ``opt_steps``, ``batch_size``, ``buffer_size``, ``gamma``, ``advantage_learning``,
+            ``lr``, ``hidden_dim``, ``q_network``, ``epsilon``, ``device``, ``random_seed`` and
+            ``log_interval``.
             Above 0, ``epsilon`` makes collecting explore, and the logged success rate and total
             reward then come from ``num_episodes`` extra greedy episodes, which are not stored.
         steps_per_episode: the most steps of one episode.
@@ -324,7 +355,7 @@ def train(
             # 3-4. Learn from the buffer, then refresh the target network.
             td_loss = optimize_q_network(q_net, target_net, optimizer, replay_buffer,
                                          config.opt_steps, config.batch_size, config.gamma,
-                                         device)
+                                         device, config.advantage_learning)
             copy_to_target(q_net, target_net)
 
             # 5. Log the epoch.

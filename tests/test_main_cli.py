@@ -85,6 +85,8 @@ def test_seed_is_an_alias_of_random_seed():
         (["--batch_size", "0"], "--batch_size"),
         (["--gamma", "0"], "--gamma"),
         (["--gamma", "1.5"], "--gamma"),
+        (["--advantage_learning", "1"], "--advantage_learning"),
+        (["--advantage_learning", "-0.1"], "--advantage_learning"),
         (["--no_such_flag", "1"], "unrecognized"),
     ],
 )
@@ -207,7 +209,8 @@ def test_help_describes_every_flag():
     assert result.returncode == 0
     for flag in ("--env", "--num_bits", "--num_epochs", "--her_type", "--random_seed", "--log_dir",
                  "--num_relabeled", "--num_episodes", "--opt_steps", "--batch_size",
-                 "--buffer_size", "--gamma", "--lr", "--hidden_dim", "--device",
+                 "--buffer_size", "--gamma", "--advantage_learning", "--lr", "--hidden_dim",
+                 "--device",
                  "--log_interval"):
         assert flag in result.stdout
 

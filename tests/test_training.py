@@ -13,7 +13,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from bit_flip_env import BitFlipEnv
 from config import TrainConfig
 from q_network import QNetwork
-from trainer import EpsilonGreedy, configure_torch, train
+from trainer import EpsilonGreedy, advantage_learning_targets, configure_torch, train
 
 student_code = pytest.mark.student_code  # trains, so it runs the students' code
 
@@ -152,6 +152,37 @@ def test_exploring_runs_log_separate_greedy_episodes_and_are_reproducible(tmp_pa
     assert [s.td_loss for s in first.history] != [s.td_loss for s in greedy.history]
     for stats in first.history:
         assert -16 * 5 <= stats.total_reward <= -16  # 16 evaluation episodes, as without it
+
+
+class FixedQValues(torch.nn.Module):
+    """A network whose Q-values are the given rows, whatever the input."""
+
+    def __init__(self, rows):
+        super().__init__()
+        self.rows = torch.tensor(rows)
+
+    def forward(self, observations):
+        return self.rows[: observations.shape[0]]
+
+
+def test_advantage_learning_keeps_the_best_actions_target_and_lowers_the_others():
+    target_net = FixedQValues([[-1.0, -3.0, -2.0], [-5.0, -4.0, -4.5]])
+    observations = torch.zeros(2, 6)
+    targets = torch.tensor([-2.0, -7.0])
+    for actions, expected in ([[0, 1], [-2.0, -7.0]],  # both the best: unchanged
+                              [[1, 2], [-2.0 - 0.5 * 2.0, -7.0 - 0.5 * 0.5]]):
+        got = advantage_learning_targets(target_net, observations, torch.tensor(actions),
+                                         targets, alpha=0.5)
+        assert torch.allclose(got, torch.tensor(expected))
+
+
+@student_code
+def test_advantage_learning_changes_the_updates_and_repeats_exactly(tmp_path):
+    first = train_bits(tmp_path, "a", 5, 6, "final", advantage_learning=0.9)
+    second = train_bits(tmp_path, "b", 5, 6, "final", advantage_learning=0.9)
+    assert [s.td_loss for s in first.history] == [s.td_loss for s in second.history]
+    plain = train_bits(tmp_path, "c", 5, 6, "final")
+    assert [s.td_loss for s in first.history] != [s.td_loss for s in plain.history]
 
 
 @student_code
