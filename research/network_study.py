@@ -363,6 +363,28 @@ def scaling_cells(bits: Sequence[int], networks: Sequence[str],
     return sorted(cells, key=lambda cell: cell["num_bits"] * cell["num_epochs"])
 
 
+# 1,000 bits learned and held with HER future: a lower discount and advantage learning (see
+# research/README.md, "1,000 bits held"). Run with ``dqn --num_bits 1000 --q_network
+# bitwise_no_summary --her_type future --num_epochs 300 --seeds 42 43 44 --extra`` and these flags.
+HELD_FLAGS = ["--buffer_size", "300000", "--gamma", "0.9", "--advantage_learning", "0.99"]
+HELD_CELLS = [{"study": "dqn", "num_bits": 1000, "q_network": "bitwise_no_summary",
+               "hidden_dim": 64, "her_type": "future", "seed": seed, "num_epochs": 300,
+               "extra_flags": HELD_FLAGS} for seed in (42, 43, 44)]
+
+
+def recorded_held_rows(path: Path = RESULTS) -> list[dict[str, Any]]:
+    """The recorded rows of ``HELD_CELLS``: the 1,000-bit runs that learned and held."""
+    return [row for row in (find_result(cell, path) for cell in HELD_CELLS) if row is not None]
+
+
+def held_over_last_epochs(success: Sequence[float], last: int = 100,
+                          window: int = WINDOW) -> float:
+    """The lowest ``window``-epoch mean success rate over the windows that end in the last
+    ``last`` epochs: what the run held."""
+    return min(sum(success[end - window + 1:end + 1]) / window
+               for end in range(len(success) - last, len(success)))
+
+
 def recorded_scaling_rows(path: Path = RESULTS) -> list[dict[str, Any]]:
     """The recorded result of every cell of the whole study, whichever cells a command ran: the
     figure always shows them all."""
@@ -395,8 +417,10 @@ def scaling_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def plot_scaling(rows: Sequence[dict[str, Any]]):
-    """Success over the last 50 epochs against n, one line per network and HER type."""
+def plot_scaling(rows: Sequence[dict[str, Any]], held: Sequence[dict[str, Any]] = ()):
+    """Success over the last 50 epochs against n, one line per network and HER type; ``held``
+    (rows of ``HELD_CELLS``) adds the 1,000-bit runs with their flags, the lowest 50-epoch mean
+    of their last 100 epochs over the seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -413,6 +437,12 @@ def plot_scaling(rows: Sequence[dict[str, Any]]):
                 axis.plot([r["num_bits"] for r in mine], [r["final_success"] for r in mine],
                           linestyle=styles[network], marker="o", color=colors[her],
                           label=f"{network}, {her}", gid=f"{network}_{her}")
+    if held:
+        lowest = min(held_over_last_epochs(row["success_by_epoch"]) for row in held)
+        axis.plot([1000], [lowest], linestyle="none", marker="*", markersize=12,
+                  color=colors["future"], gid="held",
+                  label=f"bitwise_no_summary, future, {' '.join(HELD_FLAGS[2:])}: lowest "
+                        f"50-epoch mean of the last 100 epochs, worst of {len(held)} seeds")
     axis.set_xscale("log")
     axis.set_ylim(-0.03, 1.03)
     axis.set_xlabel("bits (n)")
@@ -549,8 +579,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         scaling_rows = recorded_scaling_rows()
         if not rows and not scaling_rows:
             parser.error(f"no zero_shot or scaling results in {RESULTS}; run them first")
+        scaling_figure = scaling_rows and plot_scaling(scaling_rows, recorded_held_rows())
         for path, figure in ((FIGURE, rows and plot_zero_shot(rows)),
-                             (SCALING_FIGURE, scaling_rows and plot_scaling(scaling_rows))):
+                             (SCALING_FIGURE, scaling_figure)):
             if figure:
                 for suffix in (".png", ".pdf"):
                     figure.savefig(path.with_suffix(suffix), dpi=120)
@@ -573,7 +604,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows = [row for row in (find_result(cell) for cell in cells) if row is not None]
         print(scaling_table(rows))
         if rows and not args.dry_run:
-            figure = plot_scaling(recorded_scaling_rows())
+            figure = plot_scaling(recorded_scaling_rows(), recorded_held_rows())
             for suffix in (".png", ".pdf"):
                 figure.savefig(SCALING_FIGURE.with_suffix(suffix), dpi=120)
             total = sum(row["wall_s"] for row in rows)

@@ -134,6 +134,26 @@ def test_the_scaling_figure_has_a_line_per_network_and_her_type():
                      "bitwise_no_summary_future"}
 
 
+def test_the_scaling_figure_marks_the_held_1000_bit_runs_at_their_lowest_window():
+    rows = [dqn_row(num_bits=n, q_network="bitwise_no_summary", her_type="future")
+            for n in (10, 1000)]
+    held = [dqn_row(**cell, success_by_epoch=[0.0] * 60 + [1.0] * 240)
+            for cell in network_study.HELD_CELLS]
+    held[1]["success_by_epoch"][-30] = 0.0  # one failed epoch of one seed: 49 of 50 windows
+    [star] = [line for line in network_study.plot_scaling(rows, held).axes[0].get_lines()
+              if line.get_gid() == "held"]
+    assert list(star.get_xdata()) == [1000] and list(star.get_ydata()) == [0.98]
+
+
+def test_held_is_the_lowest_50_epoch_mean_ending_in_the_last_100_epochs():
+    def failing_at(epoch):  # 200 epochs; the last 100 windows cover epochs 51 to 199
+        return [0.0 if index == epoch else 1.0 for index in range(200)]
+
+    assert network_study.held_over_last_epochs(failing_at(50)) == pytest.approx(1.0)
+    assert network_study.held_over_last_epochs(failing_at(51)) == pytest.approx(0.98)
+    assert network_study.held_over_last_epochs(failing_at(199)) == pytest.approx(0.98)
+
+
 @pytest.mark.parametrize(("args", "complaint"), [
     (["dqn", "--q_network", "cnn"], "unknown 'cnn'"),
     (["fit", "--num_bits", "1"], "--num_bits: must be >= 2"),
