@@ -37,12 +37,16 @@ PF_EXITING = 0x4  # include/linux/sched.h: the task is in do_exit
 SIGKILL_BIT = 1 << (9 - 1)  # SIGKILL in a /proc signal mask
 
 
+def _status_fields(text: str) -> dict[str, str]:
+    """``/proc/.../status`` as a dict: ``"PPid" -> "\t1"``, ..."""
+    return dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
+
+
 def _thread_is_doomed(task: Path) -> bool:
     stat = (task / "stat").read_text()
     after_name = stat[stat.rindex(")") + 2:].split()  # the name itself may hold ") "
     state, flags = after_name[0], int(after_name[6])
-    status = dict(line.split(":", 1) for line in (task / "status").read_text().splitlines()
-                  if ":" in line)
+    status = _status_fields((task / "status").read_text())
     pending = int(status["SigPnd"], 16) | int(status["ShdPnd"], 16)
     return state in "ZXx" or bool(flags & PF_EXITING) or bool(pending & SIGKILL_BIT)
 
@@ -70,7 +74,7 @@ def process_table() -> dict[int, Proc]:
             doomed = _is_doomed(entry)
         except OSError:
             continue
-        fields = dict(line.split(":", 1) for line in status.splitlines() if ":" in line)
+        fields = _status_fields(status)
         table[int(entry)] = Proc(int(fields["PPid"]), int(fields["Uid"].split()[0]),
                                  fields["Name"].strip(), fields["State"].split()[0],
                                  cmdline.replace(b"\0", b" ").decode(errors="replace"), doomed)
