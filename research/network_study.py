@@ -363,10 +363,12 @@ def scaling_cells(bits: Sequence[int], networks: Sequence[str],
     return sorted(cells, key=lambda cell: cell["num_bits"] * cell["num_epochs"])
 
 
-# 1,000 bits learned and held with HER future: a lower discount and advantage learning (see
-# research/README.md, "1,000 bits held"). Run with ``dqn --num_bits 1000 --q_network
-# bitwise_no_summary --her_type future --num_epochs 300 --seeds 42 43 44 --extra`` and these flags.
-HELD_FLAGS = ["--buffer_size", "300000", "--gamma", "0.9", "--advantage_learning", "0.99"]
+# 1,000 bits learned and held with HER future: a lower discount, advantage learning and a little
+# exploration (see research/README.md, "1,000 bits held" and "... and a little exploration").
+# Run with ``dqn --num_bits 1000 --q_network bitwise_no_summary --her_type future --num_epochs
+# 300 --seeds 42 43 44 --extra`` and these flags.
+HELD_FLAGS = ["--buffer_size", "300000", "--gamma", "0.9", "--advantage_learning", "0.99",
+              "--epsilon", "0.01"]
 HELD_CELLS = [{"study": "dqn", "num_bits": 1000, "q_network": "bitwise_no_summary",
                "hidden_dim": 64, "her_type": "future", "seed": seed, "num_epochs": 300,
                "extra_flags": HELD_FLAGS} for seed in (42, 43, 44)]
@@ -426,7 +428,7 @@ def plot_scaling(rows: Sequence[dict[str, Any]], held: Sequence[dict[str, Any]] 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(6.4, 4.2))
+    figure, axis = plt.subplots(figsize=(6.4, 6.4))
     styles = {"mlp": "--", "bitwise_no_summary": "-"}
     colors = {"no_hindsight": "tab:gray", "final": "tab:blue", "future": "tab:green"}
     for network in SCALING_NETWORKS:
@@ -441,14 +443,16 @@ def plot_scaling(rows: Sequence[dict[str, Any]], held: Sequence[dict[str, Any]] 
         lowest = min(held_over_last_epochs(row["success_by_epoch"]) for row in held)
         axis.plot([1000], [lowest], linestyle="none", marker="*", markersize=12,
                   color=colors["future"], gid="held",
-                  label=f"bitwise_no_summary, future, {' '.join(HELD_FLAGS[2:])}: lowest "
-                        f"50-epoch mean of the last 100 epochs, worst of {len(held)} seeds")
+                  label=f"bitwise_no_summary, future,\n{' '.join(HELD_FLAGS[2:])}:\n"
+                        f"lowest 50-epoch mean of the last 100 epochs,\n"
+                        f"worst of {len(held)} seeds")
     axis.set_xscale("log")
     axis.set_ylim(-0.03, 1.03)
     axis.set_xlabel("bits (n)")
     axis.set_ylabel("success rate, last 50 epochs")
     axis.set_title("DQN on bit flipping: the assignment's mlp and a bitwise network", fontsize=10)
-    axis.legend(fontsize=7, loc="center left")
+    # Below the axes, so that no entry hides a point.
+    axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
     figure.tight_layout()
     return figure
 
