@@ -86,19 +86,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--labels: give one per run ({len(args.run_dirs)}), "
                      f"got {len(args.labels)}")
 
-    from research.q_networks import load_checkpoint
+    from research.q_networks import load_bit_flip_run
 
     runs = []
     for run_dir in args.run_dirs:
         try:
-            q_net, checkpoint = load_checkpoint(run_dir)
+            q_net, checkpoint = load_bit_flip_run(run_dir)
         except ValueError as error:
             parser.error(str(error))
-        flags = checkpoint["flags"]
-        if flags.get("env") != "bit_flip":
-            parser.error(f"{run_dir} is a {flags.get('env')!r} run; the goal distance is "
-                         "defined for bit_flip only")
-        runs.append((q_net, flags))
+        runs.append((q_net, checkpoint["flags"]))
     num_bits = runs[0][1]["num_bits"]
     if any(flags["num_bits"] != num_bits for _, flags in runs):
         parser.error("the runs must have the same --num_bits")

@@ -67,6 +67,17 @@ def load_checkpoint(run_dir: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     return q_network.load_checkpoint(run_dir, SAVED_CLASSES)
 
 
+def load_bit_flip_run(run_dir: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+    """The saved network of a bit-flip run and its checkpoint; ``ValueError`` (one line) for a
+    folder without one, or a run of another env, where no goal distance is defined."""
+    q_net, checkpoint = load_checkpoint(run_dir)
+    env = checkpoint["flags"].get("env")
+    if env != "bit_flip":
+        raise ValueError(f"{run_dir} is a {env!r} run; the goal distance is defined for "
+                         "bit_flip only")
+    return q_net, checkpoint
+
+
 def runs_at_any_num_bits(q_net: nn.Module) -> bool:
     """True if no weight of ``q_net`` depends on the number of bits: a bitwise network."""
     return isinstance(q_net, BitwiseQNetwork)

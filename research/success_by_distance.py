@@ -91,16 +91,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from bit_flip_env import BitFlipEnv
-    from research.q_networks import load_checkpoint, runs_at_any_num_bits
+    from research.q_networks import load_bit_flip_run, runs_at_any_num_bits
 
     try:
-        q_net, checkpoint = load_checkpoint(args.run_dir)
+        q_net, checkpoint = load_bit_flip_run(args.run_dir)
     except ValueError as error:
         parser.error(str(error))
     flags = checkpoint["flags"]
-    if flags.get("env") != "bit_flip":
-        parser.error(f"{args.run_dir} is a {flags.get('env')!r} run; goal distance is defined "
-                     "for bit_flip only")
     num_bits = flags["num_bits"] if args.num_bits is None else args.num_bits
     if num_bits != flags["num_bits"] and not runs_at_any_num_bits(q_net):
         parser.error(f"--num_bits: this run's {flags.get('q_network', 'mlp')} network has "
