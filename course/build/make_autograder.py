@@ -27,8 +27,9 @@ REPO = Path(__file__).resolve().parents[2]
 COURSE = Path(__file__).resolve().parents[1]
 SCRIPTS = ("setup.sh", "run_autograder")
 # What grading runs: run_autograder and setup.sh run ``python -m course.grade``, and the grader
-# starts two files by path, not by import: the child's first program (isolation.py's LAUNCHER)
-# and the probe it copies into the child's view (sandbox.py's PROBE_SCRIPT).
+# starts two files by path, not by import: the process every child is forked from
+# (isolation.py's LAUNCHER) and the probe it copies into the child's view (sandbox.py's
+# PROBE_SCRIPT).
 GRADING_ENTRY_POINTS = ("course.grade.__main__", "course.sandbox.launcher", "course.grade.probe")
 # The data grading reads from course/ (course/grade/points.py's DEFAULT_POINTS).
 GRADING_DATA = ("course/points.json",)

@@ -301,39 +301,41 @@ def child_environment(isolation: Isolation, workspace: str, tmp: str) -> dict[st
 
 
 def plan(isolation: Isolation, *, root: Path, probe_folder: Path, workspace: Path,
-         slot: int) -> dict:
-    """What ``launcher.py`` builds for a child in a namespace sandbox."""
+         records_fd: int, slot: int) -> dict:
+    """What the launcher's fork builds for a child in a namespace sandbox (``enter_view``)."""
     uid = sandbox_uid(slot) if isolation.drops_user else None
     return {
-        "view": True, "root": str(root), "tmpfs_mb": LIMITS.tmpfs_mb, "shm_mb": LIMITS.shm_mb,
+        "view": True, "user_namespace": isolation.mode == "user-namespaces",
+        "root": str(root), "tmpfs_mb": LIMITS.tmpfs_mb, "shm_mb": LIMITS.shm_mb,
         "read_only": python_folders(), "probe_folder": str(probe_folder),
+        "probe": "/probe/probe.py", "records_fd": records_fd,
         "workspace": str(workspace), "uid": uid, "gid": uid,
         "processes": LIMITS.processes if uid is not None else None,
-        "python": sys.executable, "python_flags": [],
         "environment": child_environment(isolation, "/workspace", "/tmp"),
     }
 
 
-def user_plan(*, probe: Path, workspace: Path, tmp: Path, slot: int) -> dict:
-    """What ``launcher.py`` does for a child in ``user`` mode: no view to build, the sandbox
+def user_plan(*, probe: Path, workspace: Path, tmp: Path, records_fd: int, slot: int) -> dict:
+    """What the launcher's fork does for a child in ``user`` mode: no view to build, the sandbox
     user, and no sockets but local ones (a seccomp filter), since there is no network namespace."""
     uid = sandbox_uid(slot)
-    return {"view": False, "probe": str(probe), "workspace": str(workspace), "uid": uid,
-            "gid": uid, "processes": LIMITS.processes, "python": sys.executable,
-            "python_flags": [],
+    return {"view": False, "probe": str(probe), "records_fd": records_fd,
+            "workspace": str(workspace), "uid": uid, "gid": uid,
+            "processes": LIMITS.processes,
             "environment": child_environment(Isolation("user"), str(workspace), str(tmp))}
 
 
-def launcher_command(plan_file: Path) -> list[str]:
-    """The launcher alone, as root, for ``user`` mode."""
-    return [sys.executable, "-I", "-S", str(LAUNCHER), str(plan_file)]
+def launcher_environment() -> dict[str, str]:
+    """The launcher's environment: the children's, so that torch and NumPy are imported as a
+    child would import them (threads, hash seed, locale), without a PYTHONPATH."""
+    env = child_environment(Isolation("none"), "", "/tmp")
+    del env["PYTHONPATH"]
+    return env
 
 
-def command(isolation: Isolation, plan_file: Path) -> list[str]:
-    """The command line that starts a namespace sandbox."""
-    extra = ["--user", "--map-root-user"] if isolation.mode == "user-namespaces" else []
-    return [shutil.which("unshare") or "unshare", *extra, *UNSHARE,
-            sys.executable, "-I", "-S", str(LAUNCHER), str(plan_file)]
+def launcher_command(control_fd: int) -> list[str]:
+    """The launcher, without the user's site-packages (a child's HOME has none)."""
+    return [sys.executable, "-s", str(LAUNCHER), str(control_fd)]
 
 
 # --- nothing survives a child --------------------------------------------------------------------

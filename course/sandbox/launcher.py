@@ -1,48 +1,81 @@
-"""The first program of a sandbox: builds the child's view of the machine, drops every privilege,
-then replaces itself with the probe. It runs before any student code, as root of fresh mount, PID,
-network, IPC and UTS namespaces (made by ``unshare``; see ``course/sandbox/isolation.py``).
+"""The parent of every sandboxed child: a process that imports NumPy and torch once, before any
+student code, and forks each child from itself, which then builds its view of the machine, drops
+every privilege and runs the probe. A child so starts in a few milliseconds instead of spending
+about a second of CPU importing torch, and a full grading starts about ten.
 
-    unshare [--user --map-root-user] --mount --pid --net --ipc --uts \\
-        python -I -S launcher.py PLAN.json
+    python -s launcher.py CONTROL_FD        (started by sandbox.py, one per grading process)
 
-The launcher forks once: the child is the first process of the new PID namespace, builds the view
-and becomes the probe; the parent only waits for it and exits as it did. The child dies with the
-parent (``PR_SET_PDEATHSIG``), and every process of the namespace dies with the child, so killing
-the launcher ends everything the student's code started.
+What a fork inherits is all this process ever holds: the standard library, NumPy and torch (and
+the part of torch the first optimizer step loads), imported with the children's own environment.
+It imports nothing of ``course/`` and reads nothing but its control socket, where the grader
+sends, for each child, five descriptors: the child's stdin, its stdout (also its stderr), the
+records file, a pipe that holds the child's plan and a pipe for its exit status. This process
+forks and answers with the fork's pid; it never reads the plan, so no child finds another's in its
+memory. When a fork ends, its wait status goes to its status pipe.
 
-The plan names a new root folder, what to bind into it and the program to run. The view holds only:
-the system folders read-only (``/usr``, ``/etc``, ...), the Python installation read-only, the probe
+The fork starts a session of its own (the grader kills it by process group), dies with this
+process, puts its descriptors in place, closes every other one, and reads its plan.
+
+In a namespace sandbox it makes fresh mount, PID, network, IPC and UTS namespaces (and a user
+namespace when the grader is not root) and forks once more: that child is the first process of
+the new PID namespace and builds the view (``enter_view``), while its parent only waits for it
+and ends as it ended. The child dies with its parent (``PR_SET_PDEATHSIG``), and every process of
+the namespace dies with the child, so killing the fork ends everything the student's code
+started. The plan names a new root folder and what to bind into it. The view holds only: the
+system folders read-only (``/usr``, ``/etc``, ...), the Python installation read-only, the probe
 script read-only at ``/probe``, the workspace read-write at ``/workspace``, a private ``/tmp`` and
 ``/dev/shm``, a few device nodes and this PID namespace's own ``/proc``. ``pivot_root`` moves into
 it and the old root is unmounted, so no path leads back to the grader's files, the export folder,
-other workspaces or the results. Then the user becomes the sandbox user (when the grader is root),
-every capability is dropped for good and ``no_new_privs`` is set, and the probe is exec'd.
+other workspaces or the results. Then the user becomes the sandbox user (when the grader is
+root), every capability is dropped for good and ``no_new_privs`` is set.
 
-This file runs apart from the grader, so it imports only the standard library.
+In ``user`` mode, where no namespaces can be made, the fork itself drops the user and installs a
+seccomp filter that allows no socket but a local one (``enter_user_sandbox``).
+
+Either way the process that dropped its privileges then runs ``probe.py`` as ``__main__``, with
+the plan's environment and the ``sys.path`` a fresh ``python probe.py`` would have had.
+
+This file runs apart from the grader, by path, so it imports only the standard library and the
+modules every probe imports.
 """
 
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import json
 import os
+import resource
+import runpy
+import select
 import signal
+import socket
 import sys
+import tempfile
 
 MS_RDONLY, MS_NOSUID, MS_NODEV, MS_NOEXEC = 0x1, 0x2, 0x4, 0x8
 MS_REMOUNT, MS_BIND, MS_REC, MS_PRIVATE = 0x20, 0x1000, 0x4000, 0x40000
 MNT_DETACH = 0x2
 PR_SET_PDEATHSIG, PR_SET_NO_NEW_PRIVS, PR_CAPBSET_DROP, PR_SET_SECUREBITS = 1, 38, 24, 28
 # SECBIT_NOROOT, SECBIT_NO_SETUID_FIXUP, SECBIT_KEEP_CAPS_LOCKED, SECBIT_NO_CAP_AMBIENT_RAISE and
-# their locks: uid 0 gets no capabilities back on exec, and nothing can undo that.
+# their locks: uid 0 gets no capabilities back on any exec, and nothing can undo that.
 SECUREBITS = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | 0x40 | 0x80
 DEVICES = ("null", "zero", "full", "random", "urandom")
-LAUNCH_FAILED = 125  # the exit status when the view could not be built (sandbox.py knows it)
 # No POSIX message queue: one outlives its process, and no sweep could find it. A constant here,
 # since this file imports nothing of course/; it equals course/sandbox/limits.py's value in
 # CHILD_OWN_LIMITS (course/tests/test_layout.py checks it).
 MESSAGE_QUEUE_BYTES = 0
 SYSTEM_FOLDERS = ("/usr", "/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32", "/etc")
+CLONE_NEWNS, CLONE_NEWUTS, CLONE_NEWIPC = 0x00020000, 0x04000000, 0x08000000
+CLONE_NEWUSER, CLONE_NEWPID, CLONE_NEWNET = 0x10000000, 0x20000000, 0x40000000
+NAMESPACES = CLONE_NEWNS | CLONE_NEWPID | CLONE_NEWNET | CLONE_NEWIPC | CLONE_NEWUTS
+LAUNCH_FAILED = 125  # the exit status when the sandbox could not be built (sandbox.py knows it)
+DESCRIPTORS = 5  # stdin, stdout, records, plan, status: what the grader sends for one child
+# The interpreter's own path past the script's folder (course/sandbox/, which no child may
+# import from); each child puts its probe's folder and its PYTHONPATH before it.
+BASE_PATH = sys.path[1:]
+
+# --- the child's view and privileges ----------------------------------------------------------
 
 # libc as already loaded: ctypes.util.find_library would run a program, whose process would be
 # the first of the new PID namespace and end it before the probe's.
@@ -135,6 +168,29 @@ def limit_processes(plan: dict) -> None:
     resource.setrlimit(resource.RLIMIT_MSGQUEUE, (MESSAGE_QUEUE_BYTES, MESSAGE_QUEUE_BYTES))
 
 
+class _CapabilityHeader(ctypes.Structure):
+    _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+
+class _CapabilityData(ctypes.Structure):
+    _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32),
+                ("inheritable", ctypes.c_uint32)]
+
+
+CAPABILITY_VERSION_3 = 0x20080522  # linux/capability.h: two 32-bit words of each set
+PR_CAP_AMBIENT, PR_CAP_AMBIENT_CLEAR_ALL = 47, 4
+
+
+def drop_capabilities() -> None:
+    """Empty this process's effective, permitted, inheritable and ambient capabilities. The probe
+    is not exec'd (it runs in a fork of the launcher), so nothing else would: root of a user
+    namespace keeps every capability there until it execs."""
+    header = _CapabilityHeader(CAPABILITY_VERSION_3, 0)
+    data = (_CapabilityData * 2)()  # all zero
+    _check(libc.capset(ctypes.byref(header), data), "capset")
+    _check(libc.prctl(PR_CAP_AMBIENT, PR_CAP_AMBIENT_CLEAR_ALL, 0, 0, 0), "ambient capabilities")
+
+
 def drop_privileges(plan: dict) -> None:
     if plan.get("uid") is not None:
         limit_processes(plan)
@@ -146,6 +202,7 @@ def drop_privileges(plan: dict) -> None:
         for capability in range(64):
             if libc.prctl(PR_CAPBSET_DROP, capability, 0, 0, 0) != 0:
                 break  # past the last capability this kernel knows
+    drop_capabilities()
     _check(libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0), "no_new_privs")
 
 
@@ -183,16 +240,16 @@ def deny_network() -> None:
            "seccomp network filter")
 
 
-def become_probe_as_user(plan: dict) -> None:
+def enter_user_sandbox(plan: dict) -> None:
     """``user`` mode, where no namespaces can be made: the sandbox user, no network sockets."""
     drop_privileges(plan)
     deny_network()
     os.chdir(plan["workspace"])
-    os.execve(plan["python"], [plan["python"], *plan["python_flags"], plan["probe"]],
-              plan["environment"])
 
 
-def become_probe(plan: dict) -> None:
+def enter_view(plan: dict) -> None:
+    """As the first process of fresh namespaces: build the view, move into it, drop every
+    privilege."""
     # Should the parent die before this line, the grader's sweep still finds this namespace.
     _check(libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0), "parent-death signal")
     libc.sethostname(b"sandbox", 7)  # the UTS namespace's own: the host's name stays unknown
@@ -200,33 +257,191 @@ def become_probe(plan: dict) -> None:
     enter(root)
     drop_privileges(plan)
     os.chdir("/workspace")
-    os.execve(plan["python"], [plan["python"], *plan["python_flags"], "/probe/probe.py"],
-              plan["environment"])
 
 
-def main() -> None:
-    with open(sys.argv[1], encoding="utf-8") as file:
-        plan = json.load(file)
-    if not plan["view"]:
-        try:
-            become_probe_as_user(plan)
-        except OSError as error:
-            print(f"sandbox launcher: {error}", file=sys.stderr, flush=True)
-        os._exit(LAUNCH_FAILED)
-    child = os.fork()
-    if child == 0:
-        try:
-            become_probe(plan)
-        except OSError as error:
-            print(f"sandbox launcher: {error}", file=sys.stderr, flush=True)
-        os._exit(LAUNCH_FAILED)
+def wait_and_end_as(child: int) -> None:
+    """Wait for ``child`` and end as it ended, so the grader sees its exit status or signal."""
     _, status = os.waitpid(child, 0)
-    if os.WIFSIGNALED(status):  # end as the probe ended, so the grader sees the signal
+    if os.WIFSIGNALED(status):
         number = os.WTERMSIG(status)
         if number not in (signal.SIGKILL, signal.SIGSTOP):
             signal.signal(number, signal.SIG_DFL)
         os.kill(os.getpid(), number)
     os._exit(os.waitstatus_to_exitcode(status))
+
+
+# --- in the fork: the child's launcher -----------------------------------------------------
+
+def place_descriptors(stdin: int, output: int, records: int, records_number: int) -> None:
+    """Make ``stdin``, ``output`` (as stdout and stderr) and ``records`` (at ``records_number``,
+    the number the request names) this process's only open descriptors."""
+    if records_number < 3:
+        raise OSError(0, f"records descriptor {records_number} would replace the child's stdio")
+    # Above every number that is about to be written, so no dup2 below clobbers a source.
+    moved = [fcntl.fcntl(fd, fcntl.F_DUPFD, records_number + 1) for fd in (stdin, output, records)]
+    os.dup2(moved[0], 0)
+    os.dup2(moved[1], 1)
+    os.dup2(moved[1], 2)
+    os.dup2(moved[2], records_number)
+    os.closerange(3, records_number)
+    os.closerange(records_number + 1, resource.getrlimit(resource.RLIMIT_NOFILE)[0])
+
+
+def read_plan(fd: int) -> dict:
+    chunks = []
+    while chunk := os.read(fd, 65536):
+        chunks.append(chunk)
+    os.close(fd)
+    return json.loads(b"".join(chunks))
+
+
+def enter_namespaces(plan: dict) -> None:
+    """Make the namespaces the plan asks for; in a user namespace, be its root (the grader's own
+    uid outside), as ``unshare --user --map-root-user`` does."""
+    flags = NAMESPACES | (CLONE_NEWUSER if plan["user_namespace"] else 0)
+    uid, gid = os.getuid(), os.getgid()
+    _check(libc.unshare(flags), "unshare")
+    if plan["user_namespace"]:
+        for name, text in (("setgroups", "deny"), ("uid_map", f"0 {uid} 1"),
+                           ("gid_map", f"0 {gid} 1")):
+            with open(f"/proc/self/{name}", "w", encoding="ascii") as file:
+                file.write(text)
+
+
+def become_child(descriptors: list[int], ready: int) -> dict:
+    """The fork's whole life until it runs the probe: returns the plan, in the process that runs
+    it, or ends the process."""
+    stdin, output, records, plan_fd = descriptors
+    os.setsid()
+    _check(libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0),
+                    "parent-death signal")
+    os.write(ready, b"1")  # in its own process group now: the grader may kill it by that
+    os.close(ready)
+    plan = read_plan(plan_fd)
+    place_descriptors(stdin, output, records, plan["records_fd"])
+    if plan["view"]:
+        enter_namespaces(plan)
+        child = os.fork()  # the first process of the new PID namespace
+        if child != 0:
+            wait_and_end_as(child)
+        enter_view(plan)
+    else:
+        enter_user_sandbox(plan)
+    return plan
+
+
+def run_probe(plan: dict) -> None:
+    """Run the probe as a fresh ``python probe.py`` would: as ``__main__``, with the plan's
+    environment, its folder and PYTHONPATH first on ``sys.path``."""
+    os.environ.clear()
+    os.environ.update(plan["environment"])
+    tempfile.tempdir = None  # found again from TMPDIR (importing torch asked for it already)
+    probe = plan["probe"]
+    extra = [folder for folder in plan["environment"].get("PYTHONPATH", "").split(os.pathsep)
+             if folder]
+    sys.path[:] = [os.path.dirname(probe), *extra, *BASE_PATH]
+    sys.argv = [probe]
+    runpy.run_path(probe, run_name="__main__")
+
+
+# --- in this process: the server -----------------------------------------------------------
+
+def preload() -> None:
+    """Import what every probe imports, and what torch loads on the first optimizer step (about
+    1.3 s: ``torch._dynamo``), so that no child pays for it."""
+    import numpy  # noqa: F401
+    import torch
+
+    weight = torch.zeros(1, requires_grad=True)
+    optimizer = torch.optim.Adam([weight])
+    weight.sum().backward()
+    optimizer.step()
+
+
+def reap(statuses: dict[int, int]) -> None:
+    """Collect every fork that has ended and write its wait status to its status pipe."""
+    while True:
+        try:
+            pid, status = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+        fd = statuses.pop(pid, None)
+        if fd is not None:
+            try:
+                os.write(fd, status.to_bytes(4, "little", signed=True))
+            except OSError:
+                pass  # the grader stopped waiting for this child
+            os.close(fd)
+
+
+def serve(control: socket.socket) -> list[int] | None:
+    """Fork a child for each request until the grader closes the socket (returns None then).
+    In a fork, returns that child's descriptors: stdin, stdout, records, plan."""
+    wake_read, wake_write = os.pipe()
+    os.set_blocking(wake_read, False)
+    os.set_blocking(wake_write, False)
+    signal.set_wakeup_fd(wake_write)
+    signal.signal(signal.SIGCHLD, lambda number, frame: None)
+    statuses: dict[int, int] = {}  # pid of a running fork -> its status pipe
+    while True:
+        try:
+            ready, _, _ = select.select([control, wake_read], [], [])
+        except InterruptedError:
+            continue
+        if wake_read in ready:
+            while True:
+                try:
+                    if not os.read(wake_read, 512):
+                        break
+                except BlockingIOError:
+                    break
+            reap(statuses)
+        if control not in ready:
+            continue
+        message, descriptors, _, _ = socket.recv_fds(control, 16, DESCRIPTORS)
+        if not message:
+            return None  # the grader is gone
+        if len(descriptors) != DESCRIPTORS:
+            for fd in descriptors:
+                os.close(fd)
+            control.sendall((0).to_bytes(8, "little"))
+            continue
+        *child_descriptors, status = descriptors
+        ready_read, ready_write = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:
+            signal.set_wakeup_fd(-1)
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+            control.detach()  # the descriptor itself is closed with all the others
+            os.close(ready_read)
+            return [*child_descriptors, ready_write]
+        os.close(ready_write)
+        os.read(ready_read, 1)  # empty if the fork died before its setsid
+        os.close(ready_read)
+        for fd in child_descriptors:
+            os.close(fd)
+        statuses[pid] = status
+        control.sendall(pid.to_bytes(8, "little"))
+
+
+def main() -> None:
+    control = socket.socket(fileno=int(sys.argv[1]))
+    preload()
+    control.sendall(b"ready")
+    descriptors = serve(control)
+    if descriptors is None:
+        return
+    *child_descriptors, ready = descriptors
+    try:
+        plan = become_child(child_descriptors, ready)
+    except Exception as error:  # no student code has run: a fault of the machine or the plan
+        print(f"sandbox launcher: {error}", file=sys.stderr, flush=True)
+        os._exit(LAUNCH_FAILED)
+    run_probe(plan)
 
 
 if __name__ == "__main__":

@@ -23,8 +23,10 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import select
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -195,42 +197,142 @@ class SandboxFailed(Exception):
     """The sandbox itself could not start: a fault of the grading machine, not of the code."""
 
 
+class _ForkedChild:
+    """A child forked by the launcher, as ``run_probes`` uses a ``subprocess.Popen``: its pid (the
+    leader of its own process group), its stdin and stdout, and its exit status, which the
+    launcher writes to a pipe when the child has ended."""
+
+    def __init__(self, pid: int, stdin: int, stdout: int, status: int) -> None:
+        self.pid = pid
+        self.stdin = os.fdopen(stdin, "wb")
+        self.stdout = os.fdopen(stdout, "rb")
+        self._status = status
+        self.returncode: int | None = None
+
+    def wait(self, timeout: float | None = None) -> int:
+        if self.returncode is not None:
+            return self.returncode
+        ready, _, _ = select.select([self._status], [], [], timeout)
+        if not ready:
+            raise subprocess.TimeoutExpired("probe", timeout)
+        data = b""
+        while len(data) < 4 and (chunk := os.read(self._status, 4 - len(data))):
+            data += chunk
+        os.close(self._status)
+        # No status: the launcher died with the child unreaped; the kernel killed the child then.
+        status = int.from_bytes(data, "little", signed=True) if len(data) == 4 else signal.SIGKILL
+        self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+
+class Launcher:
+    """This grading process's launcher (``launcher.py``, the process every child is forked from):
+    started at the first child, ended when this process exits (it sees its control socket
+    close)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._process: subprocess.Popen | None = None
+        self._control: socket.socket | None = None
+
+    def _start(self) -> None:
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._process = subprocess.Popen(
+            isolation.launcher_command(theirs.fileno()),
+            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE, cwd="/", env=isolation.launcher_environment(),
+            start_new_session=True)
+        theirs.close()
+        ours.settimeout(LAUNCHER_START_S)
+        try:
+            ready = ours.recv(16)
+        except OSError:
+            ready = b""
+        if ready != b"ready":
+            self._process.kill()
+            _, errors = self._process.communicate()
+            ours.close()
+            self._process = None
+            raise SandboxFailed("the sandbox's launcher did not start: "
+                                + (errors.decode(errors="replace").strip()[-500:] or "no output"))
+        self._process.stderr.close()
+        ours.settimeout(None)
+        self._control = ours
+
+    def fork(self, plan: dict, stdin: int, output: int, records: int) -> tuple[int, int]:
+        """Fork a child that runs ``plan`` with ``stdin``, ``output`` (stdout and stderr) and
+        ``records``; returns its pid and the pipe its wait status will come through. This
+        process's copies of ``stdin`` and ``output`` are closed here."""
+        plan_read, plan_write = os.pipe()
+        status_read, status_write = os.pipe()
+        os.write(plan_write, json.dumps(plan).encode("utf-8"))  # well under a pipe's buffer
+        os.close(plan_write)
+        reply = b""
+        try:
+            with self._lock:
+                if self._control is None or self._process.poll() is not None:
+                    self._start()
+                try:
+                    socket.send_fds(self._control, [b"fork"],
+                                    [stdin, output, records, plan_read, status_write])
+                    reply = self._control.recv(8)
+                except OSError as error:
+                    self._control = None
+                    raise SandboxFailed(f"the sandbox's launcher is gone ({error})") from None
+        finally:
+            for fd in (stdin, output, plan_read, status_write):
+                os.close(fd)
+        pid = int.from_bytes(reply, "little") if len(reply) == 8 else 0
+        if pid <= 0:
+            os.close(status_read)
+            self._control = None if not reply else self._control
+            raise SandboxFailed("the sandbox's launcher could not fork a child")
+        return pid, status_read
+
+
+LAUNCHER_START_S = 120  # importing torch from a cold disk
+_LAUNCHER = Launcher()
+
+
 def _start(isolation_: Isolation, private: Path, workspace: Path, slot: int,
-           records_fd: int) -> subprocess.Popen:
+           records_fd: int) -> subprocess.Popen | _ForkedChild:
     """Start the probe in ``workspace`` as ``isolation_`` says, its stdin and stdout piped."""
     probe_folder = private / "probe"
     probe_folder.mkdir()
     shutil.copyfile(PROBE_SCRIPT, probe_folder / "probe.py")
     os.chmod(private, 0o711)  # the sandbox user may pass through, not list
     os.chmod(probe_folder, 0o755)
-    options: dict[str, Any] = dict(stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                   stderr=subprocess.STDOUT, start_new_session=True,
-                                   pass_fds=(records_fd,))
     if isolation_.uses_namespaces:
         root = private / "root"
         root.mkdir()
-        plan_file = private / "plan.json"
-        plan_file.write_text(json.dumps(isolation.plan(
-            isolation_, root=root, probe_folder=probe_folder, workspace=workspace, slot=slot)))
-        os.chmod(plan_file, 0o600)
-        return subprocess.Popen(isolation.command(isolation_, plan_file), cwd="/",
-                                env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")}, **options)
-    tmp = workspace / ".tmp"
-    tmp.mkdir(exist_ok=True)
-    isolation.prepare_workspace(isolation_, workspace, slot)
-    if isolation_.drops_user:  # "user" mode: the launcher drops the user and the network
-        plan_file = private / "plan.json"
-        plan_file.write_text(json.dumps(isolation.user_plan(
-            probe=probe_folder / "probe.py", workspace=workspace, tmp=tmp, slot=slot)))
-        os.chmod(plan_file, 0o600)
-        return subprocess.Popen(isolation.launcher_command(plan_file), cwd="/",
-                                env={"PATH": os.environ.get("PATH", "/usr/bin:/bin")},
-                                umask=0o077, **options)
-    # The script runs from its own folder, so the child's sys.path holds the workspace and
-    # that folder only, never the grader's modules.
-    return subprocess.Popen([sys.executable, str(probe_folder / "probe.py")], cwd=workspace,
-                            env=isolation.child_environment(isolation_, str(workspace),
-                                                            str(tmp)), **options)
+        plan = isolation.plan(isolation_, root=root, probe_folder=probe_folder,
+                              workspace=workspace, records_fd=records_fd, slot=slot)
+    elif isolation_.drops_user:  # "user" mode: the fork drops the user and the network
+        tmp = workspace / ".tmp"
+        tmp.mkdir(exist_ok=True)
+        isolation.prepare_workspace(isolation_, workspace, slot)
+        plan = isolation.user_plan(probe=probe_folder / "probe.py", workspace=workspace,
+                                   tmp=tmp, records_fd=records_fd, slot=slot)
+    else:
+        tmp = workspace / ".tmp"
+        tmp.mkdir(exist_ok=True)
+        isolation.prepare_workspace(isolation_, workspace, slot)
+        # The script runs from its own folder, so the child's sys.path holds the workspace and
+        # that folder only, never the grader's modules.
+        return subprocess.Popen(
+            [sys.executable, str(probe_folder / "probe.py")], cwd=workspace,
+            env=isolation.child_environment(isolation_, str(workspace), str(tmp)),
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            start_new_session=True, pass_fds=(records_fd,))
+    stdin_read, stdin_write = os.pipe()
+    stdout_read, stdout_write = os.pipe()
+    try:
+        pid, status = _LAUNCHER.fork(plan, stdin_read, stdout_write, records_fd)
+    except SandboxFailed:
+        os.close(stdin_write)
+        os.close(stdout_read)
+        raise
+    return _ForkedChild(pid, stdin_write, stdout_read, status)
 
 
 def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: float,
