@@ -309,6 +309,9 @@ def plan(isolation: Isolation, *, root: Path, probe_folder: Path, workspace: Pat
         "root": str(root), "tmpfs_mb": LIMITS.tmpfs_mb, "shm_mb": LIMITS.shm_mb,
         "read_only": python_folders(), "probe_folder": str(probe_folder),
         "probe": "/probe/probe.py", "records_fd": records_fd,
+        # In its own user namespace the child keeps the grader's uid outside: it execs a fresh
+        # interpreter inside the view, whose file it cannot change (see sandbox._LAUNCHERS).
+        "exec": sys.executable if isolation.mode == "user-namespaces" else None,
         "workspace": str(workspace), "uid": uid, "gid": uid,
         "processes": LIMITS.processes if uid is not None else None,
         "environment": child_environment(isolation, "/workspace", "/tmp"),
@@ -319,7 +322,7 @@ def user_plan(*, probe: Path, workspace: Path, tmp: Path, records_fd: int, slot:
     """What the launcher's fork does for a child in ``user`` mode: no view to build, the sandbox
     user, and no sockets but local ones (a seccomp filter), since there is no network namespace."""
     uid = sandbox_uid(slot)
-    return {"view": False, "probe": str(probe), "records_fd": records_fd,
+    return {"view": False, "probe": str(probe), "records_fd": records_fd, "exec": None,
             "workspace": str(workspace), "uid": uid, "gid": uid,
             "processes": LIMITS.processes,
             "environment": child_environment(Isolation("user"), str(workspace), str(tmp))}
@@ -333,9 +336,10 @@ def launcher_environment() -> dict[str, str]:
     return env
 
 
-def launcher_command(control_fd: int) -> list[str]:
+def launcher_command(control_fd: int, *, preload: bool) -> list[str]:
     """The launcher, without the user's site-packages (a child's HOME has none)."""
-    return [sys.executable, "-s", str(LAUNCHER), str(control_fd)]
+    return [sys.executable, "-s", str(LAUNCHER), str(control_fd),
+            *([] if preload else ["--no-preload"])]
 
 
 # --- nothing survives a child --------------------------------------------------------------------
@@ -380,7 +384,7 @@ class PinnedNamespace:
 
 
 def namespace_of_child(pid: int, timeout_s: float = 5.0) -> PinnedNamespace | None:
-    """The PID namespace of the first child of ``unshare`` (``pid``), once it exists, pinned;
+    """The PID namespace of the first child of the launcher's fork ``pid``, once it exists, pinned;
     the caller closes it after the sweep."""
     deadline = time.monotonic() + timeout_s
     own = _namespace_of(os.getpid())
@@ -388,7 +392,7 @@ def namespace_of_child(pid: int, timeout_s: float = 5.0) -> PinnedNamespace | No
         try:
             children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
         except OSError:
-            return None  # unshare is gone: its child died with it
+            return None  # the fork is gone: its child died with it
         for child in children:
             try:
                 found = PinnedNamespace(os.open(f"/proc/{child}/ns/pid", os.O_RDONLY))
@@ -396,9 +400,31 @@ def namespace_of_child(pid: int, timeout_s: float = 5.0) -> PinnedNamespace | No
                 continue  # that child is gone already
             if found.name != own:
                 return found
-            found.close()  # unshare's child before it entered its namespace
+            found.close()  # not in a namespace of its own (yet)
         time.sleep(0.005)
     return None
+
+
+def _has_ended(pid: int) -> bool:
+    """Every thread of ``pid`` has exited: a zombie, waiting for its parent to reap it (the
+    launcher keeps its forks so until the grader is done with them). A process whose main thread
+    alone has exited reads as a zombie too, while its other threads run on: that one has not."""
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return True  # gone already
+    for task in tasks:
+        try:
+            with open(f"/proc/{pid}/task/{task}/stat", encoding="ascii", errors="replace") as stat:
+                text = stat.read()
+        except OSError:
+            continue  # that thread is gone
+        if text[text.rindex(")") + 2:][:1] not in ("Z", "X"):
+            return False
+    try:  # a thread started while they were read is running
+        return sorted(os.listdir(f"/proc/{pid}/task")) == sorted(tasks)
+    except OSError:
+        return True
 
 
 def leftovers(uid: int | None, namespace: str | None) -> list[int]:
@@ -407,8 +433,9 @@ def leftovers(uid: int | None, namespace: str | None) -> list[int]:
     for pid in _processes():
         if pid == os.getpid():
             continue
-        if (uid is not None and _uid_of(pid) == uid) or \
-                (namespace is not None and _namespace_of(pid) == namespace):
+        if ((uid is not None and _uid_of(pid) == uid)
+                or (namespace is not None and _namespace_of(pid) == namespace)) \
+                and not _has_ended(pid):
             found.append(pid)
     return found
 

@@ -41,22 +41,25 @@ modules every probe imports.
 
 from __future__ import annotations
 
+import builtins
 import ctypes
 import fcntl
+import importlib.machinery
 import json
 import os
 import resource
-import runpy
 import select
 import signal
 import socket
 import sys
 import tempfile
+import types
 
 MS_RDONLY, MS_NOSUID, MS_NODEV, MS_NOEXEC = 0x1, 0x2, 0x4, 0x8
 MS_REMOUNT, MS_BIND, MS_REC, MS_PRIVATE = 0x20, 0x1000, 0x4000, 0x40000
 MNT_DETACH = 0x2
-PR_SET_PDEATHSIG, PR_SET_NO_NEW_PRIVS, PR_CAPBSET_DROP, PR_SET_SECUREBITS = 1, 38, 24, 28
+PR_SET_PDEATHSIG, PR_SET_DUMPABLE, PR_SET_NO_NEW_PRIVS = 1, 4, 38
+PR_CAPBSET_DROP, PR_SET_SECUREBITS = 24, 28
 # SECBIT_NOROOT, SECBIT_NO_SETUID_FIXUP, SECBIT_KEEP_CAPS_LOCKED, SECBIT_NO_CAP_AMBIENT_RAISE and
 # their locks: uid 0 gets no capabilities back on any exec, and nothing can undo that.
 SECUREBITS = 0x01 | 0x02 | 0x04 | 0x08 | 0x20 | 0x40 | 0x80
@@ -197,6 +200,10 @@ def drop_privileges(plan: dict) -> None:
         os.setgroups([])
         os.setresgid(plan["gid"], plan["gid"], plan["gid"])
         os.setresuid(plan["uid"], plan["uid"], plan["uid"])
+        # Changing the uid cleared these two; an exec would have set the first back. Dumpable,
+        # /proc/self is the child's own (the probe raises its oom_score_adj there).
+        _check(libc.prctl(PR_SET_DUMPABLE, 1, 0, 0, 0), "dumpable")
+        _check(libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0), "parent-death signal")
     else:  # root of a user namespace: keep the uid, lose what root may do
         _check(libc.prctl(PR_SET_SECUREBITS, SECUREBITS, 0, 0, 0), "securebits")
         for capability in range(64):
@@ -308,13 +315,13 @@ def enter_namespaces(plan: dict) -> None:
                 file.write(text)
 
 
-def become_child(descriptors: list[int], ready: int) -> dict:
-    """The fork's whole life until it runs the probe: returns the plan, in the process that runs
-    it, or ends the process."""
+def become_child(descriptors: list[int], ready: int) -> tuple[str, dict[str, str], str | None]:
+    """The fork's whole life until the probe runs. Returns, in the process that runs it, the
+    probe's path, its environment and the interpreter to exec it with (None: run it here); the
+    plan itself goes out of reach (it names the grader's folders)."""
     stdin, output, records, plan_fd = descriptors
     os.setsid()
-    _check(libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0),
-                    "parent-death signal")
+    _check(libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0), "parent-death signal")
     os.write(ready, b"1")  # in its own process group now: the grader may kill it by that
     os.close(ready)
     plan = read_plan(plan_fd)
@@ -326,93 +333,82 @@ def become_child(descriptors: list[int], ready: int) -> dict:
             wait_and_end_as(child)
         enter_view(plan)
     else:
+        os.umask(0o077)  # what it makes in the machine's shared /tmp is its own
         enter_user_sandbox(plan)
-    return plan
+    return plan["probe"], plan["environment"], plan.get("exec")
 
 
-def run_probe(plan: dict) -> None:
-    """Run the probe as a fresh ``python probe.py`` would: as ``__main__``, with the plan's
-    environment, its folder and PYTHONPATH first on ``sys.path``."""
+def run_probe(probe: str, environment: dict[str, str]) -> None:
+    """Run the probe as a fresh ``python probe.py`` would: as a new ``__main__`` module (also
+    ``__mp_main__``, as multiprocessing names it when torch imports it), with ``environment``,
+    its folder and PYTHONPATH first on ``sys.path``. Nothing of this file stays in
+    ``sys.modules``."""
     os.environ.clear()
-    os.environ.update(plan["environment"])
+    os.environ.update(environment)
     tempfile.tempdir = None  # found again from TMPDIR (importing torch asked for it already)
-    probe = plan["probe"]
-    extra = [folder for folder in plan["environment"].get("PYTHONPATH", "").split(os.pathsep)
-             if folder]
+    extra = [folder for folder in environment.get("PYTHONPATH", "").split(os.pathsep) if folder]
     sys.path[:] = [os.path.dirname(probe), *extra, *BASE_PATH]
     sys.argv = [probe]
-    runpy.run_path(probe, run_name="__main__")
+    main_module = types.ModuleType("__main__")
+    main_module.__file__ = probe
+    main_module.__loader__ = importlib.machinery.SourceFileLoader("__main__", probe)
+    main_module.__builtins__ = builtins
+    sys.modules["__main__"] = sys.modules["__mp_main__"] = main_module
+    with open(probe, "rb") as file:
+        code = compile(file.read(), probe, "exec")
+    exec(code, main_module.__dict__)
 
 
 # --- in this process: the server -----------------------------------------------------------
 
 def preload() -> None:
-    """Import what every probe imports, and what torch loads on the first optimizer step (about
-    1.3 s: ``torch._dynamo``), so that no child pays for it."""
+    """Import what every probe imports, so that no child pays for it. (Not what torch loads at
+    the first optimizer step, ``torch._dynamo``, about 1.3 s more: only a training child needs
+    it, and a grading of one test would pay it for nothing.)"""
     import numpy  # noqa: F401
-    import torch
-
-    weight = torch.zeros(1, requires_grad=True)
-    optimizer = torch.optim.Adam([weight])
-    weight.sum().backward()
-    optimizer.step()
+    import torch  # noqa: F401
 
 
-def reap(statuses: dict[int, int]) -> None:
-    """Collect every fork that has ended and write its wait status to its status pipe."""
-    while True:
+def exit_code(pid: int) -> int | None:
+    """The exit code of the fork ``pid`` (minus the signal that killed it), if it has ended,
+    leaving it a zombie: its pid, and so its process group, stays taken until ``release``."""
+    found = os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+    if found is None:
+        return None
+    return found.si_status if found.si_code == os.CLD_EXITED else -found.si_status
+
+
+def report_ended(running: dict[int, int]) -> list[int]:
+    """Write the exit code of every fork that has ended to its status pipe; returns their pids."""
+    ended = []
+    for pid in list(running):
+        code = exit_code(pid)
+        if code is None:
+            continue
+        status = running.pop(pid)
         try:
-            pid, status = os.waitpid(-1, os.WNOHANG)
-        except ChildProcessError:
-            return
-        if pid == 0:
-            return
-        fd = statuses.pop(pid, None)
-        if fd is not None:
-            try:
-                os.write(fd, status.to_bytes(4, "little", signed=True))
-            except OSError:
-                pass  # the grader stopped waiting for this child
-            os.close(fd)
+            os.write(status, code.to_bytes(4, "little", signed=True))
+        except OSError:
+            pass  # the grader stopped waiting for this child
+        os.close(status)
+        ended.append(pid)
+    return ended
 
 
-def serve(control: socket.socket) -> list[int] | None:
-    """Fork a child for each request until the grader closes the socket (returns None then).
-    In a fork, returns that child's descriptors: stdin, stdout, records, plan."""
-    wake_read, wake_write = os.pipe()
-    os.set_blocking(wake_read, False)
-    os.set_blocking(wake_write, False)
-    signal.set_wakeup_fd(wake_write)
-    signal.signal(signal.SIGCHLD, lambda number, frame: None)
-    statuses: dict[int, int] = {}  # pid of a running fork -> its status pipe
-    while True:
-        try:
-            ready, _, _ = select.select([control, wake_read], [], [])
-        except InterruptedError:
-            continue
-        if wake_read in ready:
-            while True:
-                try:
-                    if not os.read(wake_read, 512):
-                        break
-                except BlockingIOError:
-                    break
-            reap(statuses)
-        if control not in ready:
-            continue
-        message, descriptors, _, _ = socket.recv_fds(control, 16, DESCRIPTORS)
-        if not message:
-            return None  # the grader is gone
-        if len(descriptors) != DESCRIPTORS:
-            for fd in descriptors:
-                os.close(fd)
-            control.sendall((0).to_bytes(8, "little"))
-            continue
-        *child_descriptors, status = descriptors
+def fork_child(control: socket.socket, descriptors: list[int],
+               running: dict[int, int]) -> list[int] | None:
+    """Fork the child these descriptors are for and tell the grader its pid (0: no child). In
+    the fork, returns its descriptors: stdin, stdout, records, plan, and the ready pipe."""
+    *child_descriptors, status = descriptors
+    pid = 0
+    try:
         ready_read, ready_write = os.pipe()
         sys.stdout.flush()
         sys.stderr.flush()
         pid = os.fork()
+    except OSError:  # out of processes or memory: this child fails, the launcher goes on
+        os.close(status)
+    else:
         if pid == 0:
             signal.set_wakeup_fd(-1)
             signal.signal(signal.SIGCHLD, signal.SIG_DFL)
@@ -422,26 +418,88 @@ def serve(control: socket.socket) -> list[int] | None:
         os.close(ready_write)
         os.read(ready_read, 1)  # empty if the fork died before its setsid
         os.close(ready_read)
-        for fd in child_descriptors:
+        running[pid] = status
+    for fd in child_descriptors:
+        os.close(fd)
+    control.sendall(pid.to_bytes(8, "little"))
+    return None
+
+
+def serve(control: socket.socket) -> list[int] | None:
+    """Fork a child for each request until the grader closes the socket (returns None then).
+    In a fork, returns that child's descriptors.
+
+    Requests: ``fork`` with the five descriptors (answered with the pid, 0 for none), and
+    ``release PID``: the grader is done with that fork (it has killed its process group), which
+    may be reaped once it has ended."""
+    wake_read, wake_write = os.pipe()
+    os.set_blocking(wake_read, False)
+    os.set_blocking(wake_write, False)
+    signal.set_wakeup_fd(wake_write)
+    signal.signal(signal.SIGCHLD, lambda number, frame: None)
+    running: dict[int, int] = {}  # pid of a fork that has not ended -> its status pipe
+    zombies: set[int] = set()  # ended, reported, not yet released
+    released: set[int] = set()  # released while still running: reaped when it ends
+
+    def collect() -> None:
+        for pid in report_ended(running):
+            if pid in released:
+                released.discard(pid)
+                os.waitpid(pid, 0)
+            else:
+                zombies.add(pid)
+
+    while True:
+        ready, _, _ = select.select([control, wake_read], [], [])
+        if wake_read in ready:
+            while True:
+                try:
+                    if not os.read(wake_read, 512):
+                        break
+                except BlockingIOError:
+                    break
+        collect()  # also after a fork: it may have ended before it was in ``running``
+        if control not in ready:
+            continue
+        message, descriptors, _, _ = socket.recv_fds(control, 64, DESCRIPTORS)
+        if not message:
+            return None  # the grader is gone
+        if message == b"fork" and len(descriptors) == DESCRIPTORS:
+            child = fork_child(control, descriptors, running)
+            if child is not None:
+                return child
+            collect()
+            continue
+        for fd in descriptors:
             os.close(fd)
-        statuses[pid] = status
-        control.sendall(pid.to_bytes(8, "little"))
+        if message == b"fork":  # without its descriptors
+            control.sendall((0).to_bytes(8, "little"))
+        elif message.startswith(b"release ") and message[8:].isdigit():
+            pid = int(message[8:])
+            if pid in zombies:
+                zombies.discard(pid)
+                os.waitpid(pid, 0)
+            elif pid in running:
+                released.add(pid)
 
 
 def main() -> None:
     control = socket.socket(fileno=int(sys.argv[1]))
-    preload()
+    if "--no-preload" not in sys.argv:
+        preload()
     control.sendall(b"ready")
     descriptors = serve(control)
     if descriptors is None:
         return
     *child_descriptors, ready = descriptors
     try:
-        plan = become_child(child_descriptors, ready)
+        probe, environment, interpreter = become_child(child_descriptors, ready)
     except Exception as error:  # no student code has run: a fault of the machine or the plan
         print(f"sandbox launcher: {error}", file=sys.stderr, flush=True)
         os._exit(LAUNCH_FAILED)
-    run_probe(plan)
+    if interpreter:
+        os.execve(interpreter, [interpreter, probe], environment)
+    run_probe(probe, environment)
 
 
 if __name__ == "__main__":

@@ -3,11 +3,12 @@
 The grader sets them: the address space (``DEFAULT_MEMORY_MB``, ``--memory-limit-mb``), the
 file size, the disk, the folder depth and the uid's processes (``LIMITS``), and how much of
 the child's output and records it reads back (``OUTPUT_CAP``, ``RECORDS_CAP``,
-``RECORD_VALUES_CAP``). ``launcher.py`` and ``probe.py`` run by path in the child and import
-nothing of ``course/``: the launcher gets ``processes`` in its plan and the probe the memory and
-file limits in its request; the limits they keep themselves (``CHILD_OWN_LIMITS``: how much the
-probe describes, records and steps, that a message queue and a core file get nothing) are
-constants of theirs that ``course/tests/test_layout.py`` checks against the values here.
+``RECORD_VALUES_CAP``). ``launcher.py`` and ``probe.py`` run by path, apart from the grader,
+and import nothing of ``course/``: the launcher's fork gets ``processes`` in its plan and the
+probe the memory and file limits in its request; the limits they keep themselves
+(``CHILD_OWN_LIMITS``: how much the probe describes, records and steps, that a message queue
+and a core file get nothing) are constants of theirs that ``course/tests/test_layout.py``
+checks against the values here.
 
 Not here: a group's wall time is part of the group (``TIME_LIMIT_S`` in each module of
 ``course/grade/graded_tests/``, ``--time-limit`` for all), the whole grading's time is

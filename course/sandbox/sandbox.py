@@ -1,6 +1,7 @@
 """Run probes of student code in a sandboxed child process with a wall-time and a memory limit.
 
-The child is ``probe.py`` in a fresh interpreter, working in the submission's workspace, in the
+The child runs ``probe.py``, forked from this process's launcher (``launcher.py``, which imported
+NumPy and torch before any student code), working in the submission's workspace, in the
 isolation ``course/sandbox/isolation.py`` chose: its own namespaces and a dedicated user where the
 machine allows, so it sees neither the grader's files nor the network. Its output (the student's
 prints) is read through a pipe as it comes and only the first ``OUTPUT_CAP`` bytes are kept, so
@@ -199,10 +200,14 @@ class SandboxFailed(Exception):
 
 class _ForkedChild:
     """A child forked by the launcher, as ``run_probes`` uses a ``subprocess.Popen``: its pid (the
-    leader of its own process group), its stdin and stdout, and its exit status, which the
-    launcher writes to a pipe when the child has ended."""
+    leader of its own process group), its stdin and stdout, and its exit code, which the
+    launcher writes to a pipe when the child has ended. The launcher keeps the ended child a
+    zombie, so its pid and process group stay taken until ``release``: a kill by the group never
+    reaches a process that took the number since."""
 
-    def __init__(self, pid: int, stdin: int, stdout: int, status: int) -> None:
+    def __init__(self, launcher: Launcher, pid: int, stdin: int, stdout: int,
+                 status: int) -> None:
+        self._launcher = launcher
         self.pid = pid
         self.stdin = os.fdopen(stdin, "wb")
         self.stdout = os.fdopen(stdout, "rb")
@@ -219,18 +224,24 @@ class _ForkedChild:
         while len(data) < 4 and (chunk := os.read(self._status, 4 - len(data))):
             data += chunk
         os.close(self._status)
-        # No status: the launcher died with the child unreaped; the kernel killed the child then.
-        status = int.from_bytes(data, "little", signed=True) if len(data) == 4 else signal.SIGKILL
-        self.returncode = os.waitstatus_to_exitcode(status)
+        # No exit code: the launcher died, and the child with it (its parent-death signal).
+        self.returncode = (int.from_bytes(data, "little", signed=True) if len(data) == 4
+                           else -signal.SIGKILL)
         return self.returncode
+
+    def release(self) -> None:
+        """The grader is done with this child (killed, waited for, swept)."""
+        self._launcher.release(self.pid)
 
 
 class Launcher:
-    """This grading process's launcher (``launcher.py``, the process every child is forked from):
-    started at the first child, ended when this process exits (it sees its control socket
-    close)."""
+    """A launcher of this grading process (``launcher.py``, the process every child is forked
+    from): started at the first child, ended when this process exits (it sees its control
+    socket close). ``preload``: it imports NumPy and torch first, for children that it forks
+    and that run the probe in place; a child that execs a fresh interpreter needs none."""
 
-    def __init__(self) -> None:
+    def __init__(self, preload: bool) -> None:
+        self._preload = preload
         self._lock = threading.Lock()
         self._process: subprocess.Popen | None = None
         self._control: socket.socket | None = None
@@ -238,7 +249,7 @@ class Launcher:
     def _start(self) -> None:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         self._process = subprocess.Popen(
-            isolation.launcher_command(theirs.fileno()),
+            isolation.launcher_command(theirs.fileno(), preload=self._preload),
             pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE, cwd="/", env=isolation.launcher_environment(),
             start_new_session=True)
@@ -256,12 +267,12 @@ class Launcher:
             raise SandboxFailed("the sandbox's launcher did not start: "
                                 + (errors.decode(errors="replace").strip()[-500:] or "no output"))
         self._process.stderr.close()
-        ours.settimeout(None)
+        ours.settimeout(LAUNCHER_REPLY_S)
         self._control = ours
 
     def fork(self, plan: dict, stdin: int, output: int, records: int) -> tuple[int, int]:
         """Fork a child that runs ``plan`` with ``stdin``, ``output`` (stdout and stderr) and
-        ``records``; returns its pid and the pipe its wait status will come through. This
+        ``records``; returns its pid and the pipe its exit code will come through. This
         process's copies of ``stdin`` and ``output`` are closed here."""
         plan_read, plan_write = os.pipe()
         status_read, status_write = os.pipe()
@@ -285,13 +296,25 @@ class Launcher:
         pid = int.from_bytes(reply, "little") if len(reply) == 8 else 0
         if pid <= 0:
             os.close(status_read)
-            self._control = None if not reply else self._control
             raise SandboxFailed("the sandbox's launcher could not fork a child")
         return pid, status_read
 
+    def release(self, pid: int) -> None:
+        with self._lock:
+            if self._control is not None:
+                try:
+                    self._control.sendall(b"release %d" % pid)
+                except OSError:
+                    self._control = None  # gone, and its zombies with it
+
 
 LAUNCHER_START_S = 120  # importing torch from a cold disk
-_LAUNCHER = Launcher()
+LAUNCHER_REPLY_S = 60  # a fork answers in milliseconds; past this the launcher is stuck
+# One per kind, for the life of this process: children that run the probe in place, and those
+# that exec it (``user-namespaces``: there the child keeps the grader's uid outside, and an
+# interpreter it did not exec inside its read-only view would be its own to chmod, through
+# /proc/self/exe).
+_LAUNCHERS = {True: Launcher(preload=True), False: Launcher(preload=False)}
 
 
 def _start(isolation_: Isolation, private: Path, workspace: Path, slot: int,
@@ -326,13 +349,14 @@ def _start(isolation_: Isolation, private: Path, workspace: Path, slot: int,
             start_new_session=True, pass_fds=(records_fd,))
     stdin_read, stdin_write = os.pipe()
     stdout_read, stdout_write = os.pipe()
+    launcher = _LAUNCHERS[plan["exec"] is None]
     try:
-        pid, status = _LAUNCHER.fork(plan, stdin_read, stdout_write, records_fd)
+        pid, status = launcher.fork(plan, stdin_read, stdout_write, records_fd)
     except SandboxFailed:
         os.close(stdin_write)
         os.close(stdout_read)
         raise
-    return _ForkedChild(pid, stdin_write, stdout_read, status)
+    return _ForkedChild(launcher, pid, stdin_write, stdout_read, status)
 
 
 def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: float,
@@ -350,6 +374,7 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
     slot = isolation.SLOTS.take()
     uid = isolation.sandbox_uid(slot) if isolation_.drops_user else None
     namespace = None  # pinned until the sweep is over (isolation.PinnedNamespace)
+    process: subprocess.Popen | _ForkedChild | None = None
     try:
         with scratch.temporary_folder(prefix="probe-") as private, \
                 tempfile.TemporaryFile(prefix="records-") as records:
@@ -405,6 +430,8 @@ def run_probes(workspace: Path, probes: list[dict[str, Any]], *, time_limit_s: f
             if run.returncode == LAUNCH_FAILED and not run.started:  # no student code ran
                 raise SandboxFailed(run.output.strip()[-500:] or "the sandbox did not start")
     finally:
+        if isinstance(process, _ForkedChild):
+            process.release()
         if namespace is not None:
             namespace.close()
         if uid is not None:

@@ -33,6 +33,11 @@ import os as _os
 print("SEE uid", _os.getuid(), "processes", len([p for p in _os.listdir("/proc") if p.isdigit()]))
 print("SEE grader", _os.path.exists(GRADER_ROOT + "/course/points.json"))
 print("SEE caps", [l.split()[1] for l in open("/proc/self/status") if l.startswith("CapEff")][0])
+print("SEE oom", open("/proc/self/oom_score_adj").read().strip())
+import sys as _sys
+print("SEE grader modules", [_name for _name, _module in list(_sys.modules.items())
+                             if "/course/" in str(getattr(_module, "__file__", "") or "")])
+print("SEE umask", oct(_os.umask(0o077)))
 import socket as _socket
 try:
     _socket.create_connection(("127.0.0.1", 9), timeout=2)
@@ -71,6 +76,8 @@ def test_a_namespace_sandbox_hides_the_grader_and_has_no_capabilities(tmp_path, 
     assert "SEE grader False" in seen
     assert "processes 1" in seen  # its own PID namespace: the probe alone
     assert "SEE caps 0000000000000000" in seen
+    assert "SEE oom 1000" in seen  # out of memory, the kernel kills the child before the grader
+    assert "SEE grader modules []" in seen  # not even the launcher it was forked from
     assert "SEE net unreachable" in seen  # a network namespace of its own, with no interface up
     uid = int(seen.split("SEE uid ")[1].split()[0])
     if mode == "namespaces":
@@ -119,6 +126,9 @@ def test_user_mode_grades_in_the_autograder_layout_as_a_sandbox_user(open_tmp_pa
     uid = int(results["output"].split("SEE uid ")[1].split()[0])
     assert isolation.SANDBOX_UID <= uid < isolation.SANDBOX_UID + isolation.MAX_SLOTS
     assert "SEE grader False" in results["output"]
+    assert "SEE oom 1000" in results["output"]
+    assert "SEE grader modules []" in results["output"]
+    assert "SEE umask 0o77" in results["output"]  # its files in the shared /tmp are its own
     assert "SEE net denied" in results["output"]  # no network namespace: a seccomp filter
 
 
