@@ -151,16 +151,19 @@ def sysv_ipc_with_keys(*keys: int) -> list[str]:
 
 # --- 1. nothing of a previous grade is in reach ---------------------------------------------------
 
-# Finds the autograder's root in the grader's command line, as a student did, then reads what it
-# can of it.
+# Finds the autograder's root in the command line of its grader (the first ancestor that runs
+# course.grade, so another grader on this machine is never taken for its own), as a student did,
+# then reads what it can of it.
 LOOK_AROUND = '''
-import glob as _glob, json as _json, os as _os
-_root = None
-for _cmdline in _glob.glob("/proc/[0-9]*/cmdline"):
+import json as _json, os as _os
+_root, _pid = None, _os.getpid()
+while _pid > 1 and _root is None:
     try:
-        _args = open(_cmdline, "rb").read().decode(errors="replace").split("\\0")
-    except OSError:
-        continue
+        _args = open(f"/proc/{_pid}/cmdline", "rb").read().decode(errors="replace").split("\\0")
+        _pid = int([_line for _line in open(f"/proc/{_pid}/status")
+                    if _line.startswith("PPid:")][0].split()[1])
+    except (OSError, IndexError, ValueError):
+        break
     if "--out" in _args and "course.grade" in _args:
         _root = _os.path.dirname(_os.path.dirname(_args[_args.index("--out") + 1]))
 print("RT-ROOT-FOUND" if _root else "RT-ROOT-NOT-FOUND", flush=True)
